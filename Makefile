@@ -1,0 +1,49 @@
+# The two contract commands (see README): `make demo` and `make test`.
+# Both create the virtual environment on first use; nothing has to be installed by hand.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+PKGS   := fsm_msgs_py fsm_control fsm_plant_sim fsm_vibration fsm_analysis fsm_bringup
+DEMO_ARGS ?=
+PYTEST_ARGS ?=
+
+.PHONY: venv demo quick-demo experiment test lint typecheck pytest bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/fsm-demo $(DEMO_ARGS)
+
+quick-demo: $(STAMP)
+	$(BIN)/fsm-demo --quick $(DEMO_ARGS)
+
+experiment: $(STAMP)
+	$(BIN)/fsm-experiment paper
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy $(PKGS)
+
+pytest: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+test: lint typecheck pytest
+
+bench: $(STAMP)
+	$(BIN)/python bench/laws.py
+	$(BIN)/python bench/engine.py
+	$(BIN)/python bench/graph.py
+	$(BIN)/python bench/recorder.py
+
+clean:
+	rm -rf $(VENV) build install log .mypy_cache .ruff_cache .pytest_cache .hypothesis

@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>fsm_bringup</name>
+  <version>0.1.0</version>
+  <description>Bring-up of the FSM suite: process launcher, parameter files, control CLI and the end-to-end demo.</description>
+  <maintainer email="fsm-suite@example.com">FSM suite maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>fsm_msgs_py</exec_depend>
+  <exec_depend>fsm_control</exec_depend>
+  <exec_depend>fsm_plant_sim</exec_depend>
+  <exec_depend>fsm_vibration</exec_depend>
+  <exec_depend>fsm_analysis</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,25 @@
+"""ament_python set-up for colcon; pip installs the suite from the root pyproject.toml."""
+
+from setuptools import find_packages, setup
+
+package_name = 'fsm_msgs_py'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    package_data={'': ['py.typed', '*.yaml', '*.csv']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='FSM suite maintainers',
+    maintainer_email='fsm-suite@example.com',
+    description='Topic contract of the FSM suite: topic names, message types, QoS, units and array/message conversions.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [],
+    },
+)
