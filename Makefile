@@ -4,6 +4,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# A regular (non-editable) install: it is what users get, and it cannot be shadowed by the
+# package folders of the source tree. Any source change triggers a reinstall.
+SOURCES := $(shell find fsm_* -name '*.py' -o -name '*.yaml' -o -name '*.csv' -o -name 'package.xml' 2>/dev/null)
 PKGS   := fsm_msgs_py fsm_control fsm_plant_sim fsm_vibration fsm_analysis fsm_bringup
 DEMO_ARGS ?=
 PYTEST_ARGS ?=
@@ -12,10 +15,10 @@ PYTEST_ARGS ?=
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+$(STAMP): pyproject.toml $(SOURCES)
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet '.[dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,0 +1,1 @@
+"""Control laws, one file each; every module here registers its law on import."""

@@ -1,0 +1,148 @@
+"""PID + adaptive robust control (paper section 4, Figure 7, equations 11-17).
+
+With the nominal model Jn th'' + Bn th' + Cn th = u + d (eq. 9/10, here the compensated
+plant of eq. 2 unless `arc.model` is 'raw'), the switching-function-like quantity
+
+    p = v_hat + lambda y - (1/Jn) int mu + (Cn/Jn) int y,     lambda = Bn / Jn   (eq. 11)
+
+obeys Jn p' = u + d - mu (eq. 12). The law (eq. 13) is u = mu - dhat - K p, and the
+adaptation (eq. 16) dhat' = Gamma p with the discontinuous projection onto [d_m, d_M].
+
+Discretization: the integral z of (Cn y - mu)/Jn by backward Euler (it includes sample k);
+p_k = v_k + lambda y_k + z_k; c_k = -dhat_k - K p_k; then
+dhat_{k+1} = clip(dhat_k + Gamma dt p_k, d_m, d_M). The clip is the discrete form of the
+projection: it freezes dhat at a bound while p pushes outward (eq. 16) and also stops the
+one-step overshoot a plain Euler update would make, so dhat stays in [d_m, d_M] always.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from fsm_control.base import ControlLaw, FloatArray, Handover
+from fsm_control.config import LoopConfig
+from fsm_control.errors import ConfigError
+from fsm_control.params import param
+from fsm_control.registry import register
+
+ArcModel = Literal['compensated', 'raw']
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArcConfig:
+    """Parameters `arc.*`."""
+
+    k: float = param(
+        0.7445,
+        'Robust feedback gain K of u_s = -K p (eq. 13); default: Ms = 2 rule',
+        unit='V s/rad',
+        min=0.0,
+    )
+    gamma: float = param(
+        63.06, 'Adaptation gain Gamma of eq. 16; default K^2/(4 Jn)', unit='V/rad', min=0.0
+    )
+    d_min: float = param(-10.0, 'Lower bound d_m of the disturbance (eq. 14)', unit='V')
+    d_max: float = param(10.0, 'Upper bound d_M of the disturbance (eq. 14)', unit='V')
+    model: ArcModel = param(
+        'compensated',
+        'Nominal model Jn, Bn, Cn: compensated (with the velocity feedback, eq. 2) or raw (eq. 1)',
+        choices=('compensated', 'raw'),
+    )
+
+    def __post_init__(self) -> None:
+        for name in ('k', 'gamma', 'd_min', 'd_max'):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                msg = f'arc.{name} must be finite, got {value}'
+                raise ConfigError(msg)
+        if not self.k > 0:
+            msg = f'arc.k must be > 0 (eq. 13 needs K > 0), got {self.k:g}'
+            raise ConfigError(msg)
+        if not self.gamma > 0:
+            msg = f'arc.gamma must be > 0 (eq. 16 needs Gamma > 0), got {self.gamma:g}'
+            raise ConfigError(msg)
+        if not self.d_min < self.d_max:
+            msg = f'arc.d_min must be < arc.d_max, got {self.d_min:g} >= {self.d_max:g}'
+            raise ConfigError(msg)
+        if self.model not in ('compensated', 'raw'):
+            msg = f"arc.model must be 'compensated' or 'raw', got {self.model!r}"
+            raise ConfigError(msg)
+
+
+def arc_model(loop: LoopConfig, config: ArcConfig) -> tuple[float, float, float]:
+    """(Jn, Bn, Cn) the law uses."""
+    alpha = loop.feedback.alpha if config.model == 'compensated' else 0.0
+    return loop.model.jbc(alpha)
+
+
+@register
+class ArcLaw(ControlLaw):
+    """PID + ARC: c = -dhat - K p, dhat' = Gamma p projected onto [d_m, d_M]."""
+
+    mode = 'arc'
+    mode_id = 2
+    config_type = ArcConfig
+    summary = 'PID plus adaptive robust control (sliding-like p, adaptive dhat with projection)'
+    config: ArcConfig
+
+    @classmethod
+    def check(cls, loop: LoopConfig, config: Any) -> None:
+        if config.d_max <= -loop.command_limit or config.d_min >= loop.command_limit:
+            msg = (
+                f'[arc.d_min, arc.d_max] = [{config.d_min:g}, {config.d_max:g}] V lies outside '
+                f'the command range +-{loop.command_limit:g} V'
+            )
+            raise ConfigError(msg)
+
+    def _setup(self) -> None:
+        jn, bn, cn = arc_model(self.loop, self.config)
+        self._lam = bn / jn
+        self._cz = self.dt * cn / jn
+        self._cmu = self.dt / jn
+        self._k = self.config.k
+        self._g_dt = self.config.gamma * self.dt
+        self._dmin = self.config.d_min
+        self._dmax = self.config.d_max
+        self._z = np.zeros(self.shape)
+        self._dhat = np.zeros(self.shape)
+        self._p = np.zeros(self.shape)
+
+    def _addon_states(self) -> list[FloatArray]:
+        return [self._z, self._dhat]
+
+    def reset(self) -> None:
+        super().reset()
+        self._dhat[...] = min(max(0.0, self._dmin), self._dmax)
+        self._p[...] = 0.0
+
+    @property
+    def disturbance_estimate(self) -> FloatArray:
+        return self._dhat
+
+    @property
+    def sliding_variable(self) -> FloatArray:
+        """p of eq. 11 at the last sample [rad/s]."""
+        return self._p
+
+    def _compensate(self, y: FloatArray, mu: FloatArray, v: FloatArray) -> FloatArray:
+        z = self._z
+        z += self._cz * y - self._cmu * mu
+        p = v + self._lam * y + z
+        c = -self._dhat - self._k * p
+        np.clip(self._dhat + self._g_dt * p, self._dmin, self._dmax, out=self._dhat)
+        self._p = p
+        return c
+
+    def _init_addon(self, h: Handover) -> FloatArray:
+        self._dhat[...] = np.clip(-h.c, self._dmin, self._dmax)
+        # p = 0 at the hand-over sample: start on the "sliding surface".
+        self._z[...] = -(h.v + self._lam * h.y_prev)
+        self._p[...] = 0.0
+        return -self._dhat.copy()
+
+    def _disable_nonlinear(self) -> None:
+        self._dmin, self._dmax = -math.inf, math.inf

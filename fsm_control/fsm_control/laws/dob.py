@@ -1,0 +1,148 @@
+"""PID + disturbance observer (paper section 3.2, Figure 6, equations 6-8).
+
+The observer inverts the nominal compensated plant Gpn (eq. 2) through a low-pass Q:
+
+    dhat = Q Gpn^-1 y - Q v_applied,   c = -dhat
+
+Q Gpn^-1 is proper because Q has relative degree >= 2 (the plant's), so both filters are
+realised as continuous transfer functions discretized by Tustin (prewarped at the Q cutoff)
+and run as biquad cascades. v_applied is what really drove the compensated plant: the
+saturated command plus alpha times the velocity estimate, delayed by the nominal latency L
+plus half a sample (the zero-order hold's delay: the mean of taps L and L+1), so that both
+filters see the same instants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from scipy import signal
+
+from fsm_control.base import ControlLaw, FloatArray, Handover
+from fsm_control.blocks import SosFilter, tustin_sos
+from fsm_control.config import LoopConfig
+from fsm_control.errors import ConfigError
+from fsm_control.params import param
+from fsm_control.registry import register
+
+QType = Literal['binomial', 'butterworth']
+
+
+@dataclass(frozen=True, kw_only=True)
+class DobConfig:
+    """Parameters `dob.*`."""
+
+    q_cutoff_hz: float = param(
+        146.8, 'Cutoff of the low-pass Q (default: Ms = 2 rule, tuning.py)', unit='Hz', min=0.0
+    )
+    q_order: int = param(2, 'Order of Q (>= 2, the relative degree of the plant)', min=2, max=8)
+    q_type: QType = param(
+        'binomial',
+        'Shape of Q: binomial (wq/(s+wq))^n, or butterworth',
+        choices=('binomial', 'butterworth'),
+    )
+    latency_samples: int = param(
+        2, 'Nominal total latency of measurement and command, in samples', min=0, max=50
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.q_cutoff_hz) and self.q_cutoff_hz > 0):
+            msg = f'dob.q_cutoff_hz must be > 0, got {self.q_cutoff_hz}'
+            raise ConfigError(msg)
+        if int(self.q_order) != self.q_order or self.q_order < 2:
+            msg = f'dob.q_order must be >= 2 (relative degree of the plant), got {self.q_order}'
+            raise ConfigError(msg)
+        if self.q_order > 8:
+            msg = f'dob.q_order must be <= 8, got {self.q_order}'
+            raise ConfigError(msg)
+        if self.q_type not in ('binomial', 'butterworth'):
+            msg = f"dob.q_type must be 'binomial' or 'butterworth', got {self.q_type!r}"
+            raise ConfigError(msg)
+        if int(self.latency_samples) != self.latency_samples or self.latency_samples < 0:
+            msg = f'dob.latency_samples must be an integer >= 0, got {self.latency_samples}'
+            raise ConfigError(msg)
+
+
+def q_filter(config: DobConfig) -> tuple[FloatArray, FloatArray]:
+    """Continuous Q(s) as (num, den), unit DC gain."""
+    wq = 2.0 * math.pi * config.q_cutoff_hz
+    n = int(config.q_order)
+    if config.q_type == 'butterworth':
+        num, den = signal.butter(n, wq, analog=True)
+        return np.atleast_1d(np.asarray(num, float)), np.asarray(den, float)
+    return np.array([wq**n]), np.asarray(np.poly(np.full(n, -wq)), float)
+
+
+def observer_filters(loop: LoopConfig, config: DobConfig) -> tuple[FloatArray, FloatArray]:
+    """SOS of Q Gpn^-1 (on the measurement) and of Q (on the applied input)."""
+    qn, qd = q_filter(config)
+    k = loop.model.gain_rad
+    den_pn = np.asarray(loop.model.compensated_den(loop.feedback.alpha))
+    f1 = tustin_sos(np.polymul(qn, den_pn) / k, qd, loop.dt, prewarp_hz=config.q_cutoff_hz)
+    f2 = tustin_sos(qn, qd, loop.dt, prewarp_hz=config.q_cutoff_hz)
+    return f1, f2
+
+
+@register
+class DobLaw(ControlLaw):
+    """PID + DOB: c = -dhat with dhat = Q Gpn^-1 y - Q v_applied."""
+
+    mode = 'dob'
+    mode_id = 1
+    config_type = DobConfig
+    summary = 'PID plus disturbance observer (low-pass Q over the inverse nominal model)'
+    config: DobConfig
+
+    @classmethod
+    def check(cls, loop: LoopConfig, config: Any) -> None:
+        nyquist = 0.5 / loop.dt
+        if config.q_cutoff_hz >= nyquist:
+            msg = f'dob.q_cutoff_hz must be below the Nyquist frequency {nyquist:g} Hz, got {config.q_cutoff_hz:g}'
+            raise ConfigError(msg)
+
+    def _setup(self) -> None:
+        f1, f2 = observer_filters(self.loop, self.config)
+        self._f1 = SosFilter(f1, self.shape)
+        self._f2 = SosFilter(f2, self.shape)
+        self._lat = int(self.config.latency_samples)
+        self._vbuf = np.zeros((self._lat + 1, *self.shape))
+        self._dhat = np.zeros(self.shape)
+
+    def _addon_states(self) -> list[FloatArray]:
+        return [self._f1.state, self._f2.state, self._vbuf, self._dhat]
+
+    @property
+    def disturbance_estimate(self) -> FloatArray:
+        return self._dhat
+
+    def _delayed_input(self) -> FloatArray:
+        lat, buf = self._lat, self._vbuf
+        if lat == 0:
+            out: FloatArray = buf[0].copy()  # a half-sample advance is not causal
+            return out
+        mean: FloatArray = 0.5 * (buf[lat - 1] + buf[lat])
+        return mean
+
+    def _compensate(self, y: FloatArray, mu: FloatArray, v: FloatArray) -> FloatArray:
+        dhat = self._f1.step(y) - self._f2.step(self._delayed_input())
+        self._dhat[...] = dhat
+        return -dhat
+
+    def _after_command(self, u: FloatArray, v: FloatArray) -> None:
+        buf = self._vbuf
+        if len(buf) > 1:
+            buf[1:] = buf[:-1].copy()
+        buf[0] = u + self._alpha * v
+
+    def _init_addon(self, h: Handover) -> FloatArray:
+        # Start at the steady state that reproduces the previous compensation exactly.
+        target = -h.c
+        out1 = self._f1.set_steady(h.y_prev)
+        w = out1 - target
+        self._f2.set_steady(w)
+        self._vbuf[...] = w
+        self._dhat[...] = target
+        return h.c.copy()

@@ -1,0 +1,150 @@
+"""The controller's complete configuration and bumpless switching between modes.
+
+`ControllerConfig` is what the controller node exposes as parameters: the shared loop
+(`dt`, `command_limit`, `model.*`, `velocity.*`, `feedback.*`, `pid.*`), the active `mode`
+and one section per registered law (`dob.*`, `arc.*`, ...). `ModeSwitcher` runs the active
+law and replaces it -- on a mode switch or any parameter change -- by a new law that takes
+over the old one's state (`ControlLaw.handover` / `accept`), effective from the next sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fsm_control.base import ControlLaw, NoConfig
+from fsm_control.config import LoopConfig
+from fsm_control.errors import ConfigError
+from fsm_control.params import ParamInfo, iter_params, replace_dotted
+from fsm_control.registry import law_class, modes
+
+
+def default_sections() -> Mapping[str, Any]:
+    """Default config of every registered law that has parameters."""
+    sections = {}
+    for mode in modes():
+        cls = law_class(mode).config_type
+        if cls is not NoConfig:
+            sections[mode] = cls()
+    return MappingProxyType(sections)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    """Active mode, shared loop and every law's section."""
+
+    mode: str = 'pid'
+    loop: LoopConfig = LoopConfig()
+    sections: Mapping[str, Any] = field(default_factory=default_sections)
+
+    def __post_init__(self) -> None:
+        cls = law_class(self.mode)  # raises UnknownModeError with the list of modes
+        merged = dict(default_sections())
+        merged.update(self.sections)
+        for name, section in merged.items():
+            expected = law_class(name).config_type
+            if not isinstance(section, expected):
+                msg = (
+                    f'section {name!r} must be a {expected.__name__}, got {type(section).__name__}'
+                )
+                raise ConfigError(msg)
+        object.__setattr__(self, 'sections', MappingProxyType(merged))
+        # Combinations of the shared loop and each law (e.g. a Q cutoff above Nyquist) are
+        # checked for every mode, not only the active one, so a later switch cannot fail.
+        for name, section in merged.items():
+            law_class(name).check(self.loop, section)
+        cls.check(self.loop, self.section(self.mode))
+
+    def section(self, mode: str) -> Any:
+        """The config of `mode`'s own section (NoConfig if it has none)."""
+        return self.sections.get(mode, NoConfig())
+
+    def params(self) -> Iterator[tuple[str, Any, ParamInfo]]:
+        """Every parameter as (dotted name, value, descriptor data)."""
+        yield (
+            'mode',
+            self.mode,
+            ParamInfo(description='Active control law, switched bumplessly', choices=modes()),
+        )
+        yield from iter_params(self.loop)
+        for name, section in self.sections.items():
+            yield from iter_params(section, prefix=f'{name}.')
+
+    def with_updates(self, updates: Mapping[str, Any]) -> ControllerConfig:
+        """A new, validated config with dotted-name updates; raises ConfigError (reason)."""
+        mode = self.mode
+        loop_updates: dict[str, Any] = {}
+        section_updates: dict[str, dict[str, Any]] = {}
+        loop_names = {f.name for f in dataclasses.fields(LoopConfig)}
+        for key, value in updates.items():
+            if key == 'mode':
+                mode = str(value)
+                continue
+            head, _, rest = key.partition('.')
+            if head in loop_names:
+                loop_updates[key] = value
+            elif head in self.sections and rest:
+                section_updates.setdefault(head, {})[rest] = value
+            else:
+                msg = f'unknown controller parameter {key!r}'
+                raise ConfigError(msg)
+        try:
+            loop = replace_dotted(self.loop, loop_updates) if loop_updates else self.loop
+            sections = dict(self.sections)
+            for head, sub in section_updates.items():
+                sections[head] = replace_dotted(sections[head], sub)
+        except (TypeError, KeyError) as exc:
+            raise ConfigError(str(exc).strip('"')) from exc
+        return ControllerConfig(mode=mode, loop=loop, sections=sections)
+
+
+class ModeSwitcher:
+    """Runs the active law; `configure` swaps it bumplessly, effective from the next step."""
+
+    def __init__(self, *, config: ControllerConfig, shape: tuple[int, ...] = (2,)) -> None:
+        self.shape = shape
+        self.config = config
+        self.law: ControlLaw = law_class(config.mode)(
+            loop=config.loop, config=config.section(config.mode), shape=shape
+        )
+        self.switches = 0
+
+    @property
+    def mode(self) -> str:
+        """Active mode."""
+        return self.config.mode
+
+    def step(
+        self,
+        measured: ArrayLike,
+        reference: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """One control period with the active law."""
+        return self.law.step(measured, reference, velocity)
+
+    def configure(self, config: ControllerConfig) -> None:
+        """Adopt a new config (mode and/or parameters) without a bump in the command."""
+        new = law_class(config.mode)(
+            loop=config.loop, config=config.section(config.mode), shape=self.shape
+        )
+        new.accept(self.law.handover())
+        new.stats = self.law.stats
+        if config.mode != self.config.mode:
+            self.switches += 1
+        self.law = new
+        self.config = config
+
+    def switch(self, mode: str) -> None:
+        """Switch the control law (bumpless)."""
+        self.configure(self.config.with_updates({'mode': mode}))
+
+    def reset(self) -> None:
+        """Reset the active law."""
+        self.law.reset()
