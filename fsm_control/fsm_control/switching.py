@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -32,7 +31,7 @@ def default_sections() -> Mapping[str, Any]:
         cls = law_class(mode).config_type
         if cls is not NoConfig:
             sections[mode] = cls()
-    return MappingProxyType(sections)
+    return sections
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,7 +53,7 @@ class ControllerConfig:
                     f'section {name!r} must be a {expected.__name__}, got {type(section).__name__}'
                 )
                 raise ConfigError(msg)
-        object.__setattr__(self, 'sections', MappingProxyType(merged))
+        object.__setattr__(self, 'sections', merged)
         # Combinations of the shared loop and each law (e.g. a Q cutoff above Nyquist) are
         # checked for every mode, not only the active one, so a later switch cannot fail.
         for name, section in merged.items():
