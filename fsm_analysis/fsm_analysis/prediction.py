@@ -47,9 +47,12 @@ def loop_analysis(scenario: Scenario, mode: str) -> LoopAnalysis:
 
 def frequency_grid(dt: float) -> FloatArray:
     """Dense where the mount resonance and the loop live, coarser above."""
+    # 0.05 Hz steps resolve the mount resonance (half-power width 2 zeta f_n ~ 2 Hz) with
+    # ~40 points; the trapezoid error is then far below the statistical scatter of a run.
     nyq = 0.5 / dt
-    lo = np.linspace(0.0, min(300.0, nyq), 30001)
-    hi = np.linspace(min(300.0, nyq), nyq, 6001)[1:]
+    edge = min(300.0, nyq)
+    lo = np.linspace(0.0, edge, int(edge / 0.05) + 1)
+    hi = np.linspace(edge, nyq, max(2, int(nyq - edge) + 1))[1:]
     return np.concatenate([lo, hi])
 
 

@@ -20,7 +20,7 @@ controller:
   model.unit_rad: 0.001
   velocity.source: difference
   velocity.cutoff_hz: 1000.0   # rule: first-order filter at fs/5 (12 deg of lag at 200 Hz)
-  feedback.alpha: 0.7824175824175825   # rule: damping ratio 0.7 (paper section 2.2, eq. 2)
+  feedback.alpha: 0.7823829316798352   # rule: damping ratio 0.7 (paper section 2.2, eq. 2)
   pid.p: 104.7             # rule: MIGO, max integral gain s.t. Ms <= 1.4 (fsm_control.tuning)
   pid.i: 118600.0
   pid.d: 0.3497

@@ -1,0 +1,286 @@
+"""`fsm-experiment`: the paper's experiment (and any scenario) through the offline engine.
+
+fsm-experiment paper [--seeds N] [--duration S] [--out DIR] [--json PATH]
+fsm-experiment run SCENARIO [SCENARIO ...] [--modes pid,dob,arc] ...
+fsm-experiment list
+fsm-experiment calibrate      # recompute the two calibrated knobs of paper-vibration
+fsm-experiment design         # recompute the gains from the design rules
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from fsm_analysis import paper
+from fsm_analysis.errors import AnalysisError
+from fsm_analysis.experiment import ExperimentResult, run_experiment
+from fsm_analysis.replication import Finding, findings
+from fsm_analysis.report import (
+    markdown_findings,
+    markdown_tables,
+    result_json,
+    text_findings,
+    text_tables,
+)
+from fsm_analysis.scenario import list_scenarios, load_scenario
+
+
+def _out_dir(arg: str | None, tag: str) -> Path:
+    if arg:
+        return Path(arg)
+    stamp = datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
+    return Path('runs') / f'{stamp}-{tag}'
+
+
+def write_outputs(
+    result: ExperimentResult, found: list[Finding], out: Path, *, plots: bool, title: str
+) -> dict[str, str]:
+    """Figures and the Markdown report into `out`; returns name -> path."""
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, str] = {}
+    if plots:
+        from fsm_analysis import plots as pl
+
+        by: dict[str, dict[str, Any]] = {}
+        for c in result.cases:
+            by.setdefault(c.condition, {})[c.mode] = c
+        if 'static' in by:
+            files['figure9'] = str(
+                pl.time_figure(
+                    {m: c.example for m, c in by['static'].items()},
+                    result.cases[0].dt,
+                    out / 'fig09_static_time.png',
+                    title='Static error (Figure 9)',
+                )
+            )
+            files['static_asd'] = str(
+                pl.asd_figure(
+                    {m: c.spectrum for m, c in by['static'].items()},
+                    out / 'static_asd.png',
+                    title='Static error spectrum (noise through the loop)',
+                )
+            )
+        if 'vibration' in by:
+            files['figure10'] = str(
+                pl.time_figure(
+                    {m: c.example for m, c in by['vibration'].items()},
+                    result.cases[0].dt,
+                    out / 'fig10_vibration_time.png',
+                    title='Error under vibration (Figure 10)',
+                )
+            )
+            files['figure11'] = str(
+                pl.asd_figure(
+                    {m: c.spectrum for m, c in by['vibration'].items()},
+                    out / 'fig11_vibration_asd.png',
+                    title='Error spectrum under vibration (Figure 11)',
+                )
+            )
+        panels = [
+            (cond.capitalize(), {m: c.spectrum for m, c in rows.items()})
+            for cond, rows in by.items()
+        ]
+        files['cumulative_rms'] = str(pl.cumulative_figure(panels, out / 'cumulative_rms.png'))
+    tables = result.tables()
+    lines = [
+        f'# {title}',
+        '',
+        f'Seeds {list(result.seeds)}, {result.duration_s:g} s per run ({result.settle_s:g} s settling '
+        'discarded), metrics averaged over seeds and both axes; errors are what the sensor measures.',
+        '',
+        markdown_tables(tables),
+        '## Replication checks',
+        '',
+        markdown_findings(found),
+        '## Per case',
+        '',
+        '| condition | mode | RMS model | RMS predicted (freq. domain) | true-angle RMS | command RMS [V] | saturated | spectral peaks [Hz] |',
+        '|---|---|---:|---:|---:|---:|---:|---|',
+    ]
+    for c in result.cases:
+        peaks = ', '.join(f'{p:.0f}' for p in c.spectrum.peaks(3))
+        lines.append(
+            f'| {c.condition} | {c.mode} | {c.metrics.rms:.3f} | {c.predicted_rms:.3f} | '
+            f'{c.true_metrics.rms:.3f} | {c.command_rms:.4f} | {100 * c.saturated_fraction:.2f} % | {peaks} |'
+        )
+    if files:
+        lines += ['', '## Figures', ''] + [f'- {k}: `{Path(v).name}`' for k, v in files.items()]
+    lines += ['', '## Scenarios', ''] + [
+        f'- `{sc.name}`: {sc.description} ({sc.path})' for sc in result.scenarios
+    ]
+    report = out / 'report.md'
+    report.write_text('\n'.join(lines) + '\n')
+    files['report'] = str(report)
+    return files
+
+
+def _run(args: argparse.Namespace, names: Sequence[str], tag: str, title: str) -> int:
+    scenarios = [load_scenario(n) for n in names]
+    seeds = list(range(args.seeds)) if args.seeds else None
+    modes = [m.strip() for m in args.modes.split(',') if m.strip()]
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f'  [{time.perf_counter() - t0:6.1f} s] {msg}', file=sys.stderr, flush=True)
+
+    n_seeds = args.seeds or len(scenarios[0].seeds)
+    dur = args.duration or scenarios[0].duration_s
+    print(
+        f'Running {", ".join(names)} x {", ".join(modes)}: {n_seeds} seeds, {dur:g} s at '
+        f'{1 / scenarios[0].dt:g} Hz, 2 axes',
+        file=sys.stderr,
+    )
+    result = run_experiment(
+        scenarios,
+        modes=modes,
+        seeds=seeds,
+        duration_s=args.duration,
+        jobs=args.jobs,
+        progress=progress,
+    )
+    sim_s = time.perf_counter() - t0
+    found = (
+        findings(result, diagnose=not args.no_diagnose) if set(modes) >= set(paper.MODES) else []
+    )
+    out = _out_dir(args.out, tag)
+    files = write_outputs(result, found, out, plots=not args.no_plots, title=title)
+    print(text_tables(result.tables()))
+    if found:
+        print(text_findings(found))
+    print(
+        f'\nReport and figures: {out}/  (simulation {sim_s:.1f} s, total {time.perf_counter() - t0:.1f} s)'
+    )
+    if args.json:
+        doc = result_json(
+            result.tables(),
+            found=found,
+            extra={
+                'scenarios': [sc.name for sc in result.scenarios],
+                'seeds': list(result.seeds),
+                'duration_s': result.duration_s,
+                'settle_s': result.settle_s,
+                'predicted_rms': {c.condition: {} for c in result.cases}
+                | {
+                    cond: {c.mode: c.predicted_rms for c in result.cases if c.condition == cond}
+                    for cond in {c.condition for c in result.cases}
+                },
+                'files': files,
+                'wall_time_s': time.perf_counter() - t0,
+            },
+        )
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + '\n')
+    return 0
+
+
+def _calibrate() -> int:
+    from fsm_analysis.prediction import calibrate
+
+    sc = load_scenario('paper-vibration')
+    cal = calibrate(
+        sc,
+        static_rms=paper.TABLES['static']['pid']['rms'] * 1e-6,
+        vibration_rms=paper.TABLES['vibration']['pid']['rms'] * 1e-6,
+    )
+    print(
+        f'sensor.noise_rms = {cal.noise_rms:.5g} rad   (PID static RMS {cal.static_target_rms * 1e6:.4f} urad)'
+    )
+    print(
+        f'coupling         = {cal.coupling:.5g} V/(m/s^2)   (PID vibration RMS {cal.vibration_target_rms * 1e6:.4f} urad)'
+    )
+    print(
+        f'scenario has       {sc.plant.sensor.noise_rms:.5g} rad and {sc.plant.coupling[0]:.5g} V/(m/s^2)'
+    )
+    return 0
+
+
+def _design() -> int:
+    import dataclasses
+
+    from fsm_analysis.prediction import plant_ss
+    from fsm_control import tuning
+
+    sc = load_scenario('paper-vibration')
+    loop = sc.controller.loop
+    plant = plant_ss(sc.plant, sc.dt)
+    pid = tuning.migo_pid(loop, plant)
+    loop = dataclasses.replace(loop, pid=pid)
+    dob = tuning.design_dob(loop, plant)
+    arc = tuning.design_arc(loop, plant)
+    print(
+        f'pid.p = {pid.p:.4g}  pid.i = {pid.i:.4g}  pid.d = {pid.d:.4g}   (MIGO, Ms <= {tuning.PID_MS})'
+    )
+    print(f'dob.q_cutoff_hz = {dob.value:.4g}   (first crossing of Ms = {tuning.ADDON_MS})')
+    print(
+        f'arc.k = {arc.value:.4g}  arc.gamma = {arc.config.gamma:.4g}   (first crossing of Ms = {tuning.ADDON_MS}, Gamma = K^2/(4 Jn))'
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface."""
+    parser = argparse.ArgumentParser(prog='fsm-experiment', description=__doc__.split('\n\n')[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            '--seeds', type=int, default=0, help="number of seeds (default: the scenario's)"
+        )
+        p.add_argument('--duration', type=float, default=None, help='seconds per run')
+        p.add_argument('--modes', default=','.join(paper.MODES), help='comma-separated modes')
+        p.add_argument('--out', default=None, help='output folder (default runs/<timestamp>-...)')
+        p.add_argument('--json', default=None, help='write the results as JSON')
+        p.add_argument('--jobs', type=int, default=None, help='parallel processes (default: cores)')
+        p.add_argument('--no-plots', action='store_true', help='skip the figures')
+        p.add_argument(
+            '--no-diagnose', action='store_true', help='skip the diagnostics of unreached figures'
+        )
+
+    common(sub.add_parser('paper', help='static and vibration for pid, dob, arc (Tables 2 and 3)'))
+    run = sub.add_parser('run', help='any scenarios (names or files)')
+    run.add_argument('scenarios', nargs='+')
+    common(run)
+    sub.add_parser('list', help='bundled scenarios')
+    sub.add_parser('calibrate', help='recompute the calibrated noise and coupling')
+    sub.add_parser('design', help='recompute the gains from the design rules')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == 'paper':
+            return _run(
+                args,
+                ['paper-static', 'paper-vibration'],
+                'paper',
+                'FSM anti-disturbance: PID vs PID+DOB vs PID+ARC (paper replication)',
+            )
+        if args.command == 'run':
+            return _run(args, args.scenarios, 'run', f'Experiment: {", ".join(args.scenarios)}')
+        if args.command == 'list':
+            for name in list_scenarios():
+                sc = load_scenario(name)
+                print(f'{name:18s} {sc.condition:9s} {sc.description[:90]}')
+            return 0
+        if args.command == 'calibrate':
+            return _calibrate()
+        return _design()
+    except AnalysisError as exc:
+        print(f'fsm-experiment: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('fsm-experiment: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

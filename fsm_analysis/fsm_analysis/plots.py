@@ -1,0 +1,88 @@
+"""Figures like the paper's Figures 9-11, plus the cumulative RMS (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
+
+from fsm_analysis.metrics import Spectrum
+
+COLORS = {'pid': '#1f77b4', 'dob': '#d62728', 'arc': '#2ca02c'}
+LABELS = {'pid': 'PID', 'dob': 'PID+DOB', 'arc': 'PID+ARC'}
+
+
+def _label(mode: str) -> str:
+    return LABELS.get(mode, mode)
+
+
+def time_figure(
+    series: Mapping[str, NDArray[np.float64]],
+    dt: float,
+    path: Path,
+    *,
+    title: str,
+    window_s: float = 1.0,
+) -> Path:
+    """Error time series per mode (urad), one panel each, like Figures 9 and 10."""
+    fig, axes = plt.subplots(
+        len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True, squeeze=False
+    )
+    n = int(window_s / dt)
+    for ax, (mode, e) in zip(axes[:, 0], series.items(), strict=True):
+        x = np.asarray(e[:n]) * 1e6
+        ax.plot(np.arange(len(x)) * dt, x, lw=0.6, color=COLORS.get(mode))
+        ax.set_ylabel(f'{_label(mode)}\nerror [urad]')
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel('time [s]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def asd_figure(
+    spectra: Mapping[str, Spectrum], path: Path, *, title: str, f_min: float = 1.0
+) -> Path:
+    """Amplitude spectral density of the error per mode, like Figure 11."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for mode, sp in spectra.items():
+        m = sp.f_hz >= f_min
+        ax.loglog(sp.f_hz[m], sp.asd[m] * 1e6, lw=0.9, color=COLORS.get(mode), label=_label(mode))
+    ax.set_xlabel('frequency [Hz]')
+    ax.set_ylabel('error ASD [urad/sqrt(Hz)]')
+    ax.grid(which='both', alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def cumulative_figure(panels: Sequence[tuple[str, Mapping[str, Spectrum]]], path: Path) -> Path:
+    """Cumulative RMS of the error over frequency, one panel per condition."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4.2), squeeze=False)
+    for ax, (title, spectra) in zip(axes[0], panels, strict=True):
+        for mode, sp in spectra.items():
+            f = sp.f_cum_hz
+            m = f > 0
+            ax.semilogx(
+                f[m], sp.cumulative_rms[m] * 1e6, color=COLORS.get(mode), label=_label(mode)
+            )
+        ax.set_xlabel('frequency [Hz]')
+        ax.set_ylabel('cumulative RMS [urad]')
+        ax.set_title(title)
+        ax.grid(which='both', alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
