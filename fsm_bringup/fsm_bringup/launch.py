@@ -1,0 +1,237 @@
+"""`fsm-launch`: the whole graph as separate processes, from a ROS 2 parameter file.
+
+    fsm-launch [--params FILE] [--scenario NAME] [--namespace NS] [--record DIR]
+               [--duration S] [--time-mode lockstep|realtime] [--mode pid|dob|arc]
+
+Parameters come from a scenario (default paper-vibration) overlaid with `--params FILE`
+(standard `--ros-args --params-file` YAML). Every node runs in its own process; the launcher
+prints where everything is and stops all of them -- SIGINT first, so each closes cleanly
+(the recorder its bag) -- on Ctrl-C, SIGTERM, the end of `--duration`, or when the plant
+finishes its simulated duration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+from fsm_bringup.params import merge, node_params, read_ros_yaml, to_ros_yaml
+
+EXECUTABLES = {
+    'plant_sim': 'fsm-plant-sim',
+    'vibration': 'fsm-vibration',
+    'controller': 'fsm-controller',
+    'analysis': 'fsm-analysis-node',
+}
+# Only the recorder needs ROS time to be simulated time (its log times); the controller and
+# the vibration source work from message stamps and /clock directly, so they skip the extra
+# /clock subscription of use_sim_time on the 5 kHz path.
+SIM_TIME_NODES = ('analysis',)
+
+
+def executable(name: str) -> str:
+    """Console script next to this interpreter (a venv), else on PATH."""
+    here = Path(sys.executable).parent / name
+    return str(here) if here.exists() else name
+
+
+@dataclass
+class Child:
+    """One started node."""
+
+    name: str
+    proc: subprocess.Popen[bytes]
+    log: Path
+    handle: IO[bytes] | None = None
+
+
+@dataclass
+class Graph:
+    """The running processes of one launch."""
+
+    namespace: str
+    params_file: Path
+    log_dir: Path
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, name: str, extra: Sequence[str] = (), *, sim_time: bool) -> Child:
+        """Start node `name` with the parameter file and namespace."""
+        log = self.log_dir / f'{name}.log'
+        handle = open(log, 'wb')  # noqa: SIM115 - kept open for the child's lifetime
+        argv = [
+            executable(EXECUTABLES[name]),
+            '--ros-args',
+            '-r',
+            f'__ns:=/{self.namespace.strip("/")}',
+            '--params-file',
+            str(self.params_file),
+        ]
+        if sim_time:
+            argv += ['-p', 'use_sim_time:=true']
+        argv += list(extra)
+        # -O drops the type assertions of the generated message setters (hot path).
+        env = {**os.environ, 'PYTHONOPTIMIZE': os.environ.get('PYTHONOPTIMIZE', '1')}
+        proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, env=env)
+        child = Child(name=name, proc=proc, log=log, handle=handle)
+        self.children.append(child)
+        return child
+
+    def alive(self) -> list[Child]:
+        """Children still running."""
+        return [c for c in self.children if c.proc.poll() is None]
+
+    def stop(self, timeout: float = 1.5) -> dict[str, int]:
+        """SIGINT everyone, wait, SIGKILL what is left; returns exit codes."""
+        for c in self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        for c in self.children:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait(timeout=2.0)
+        for c in self.children:
+            if c.handle is not None:
+                c.handle.close()
+        return {c.name: int(c.proc.returncode) for c in self.children}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface."""
+    p = argparse.ArgumentParser(prog='fsm-launch', description=__doc__.split('\n\n')[0])
+    p.add_argument(
+        '--params', type=Path, default=None, help='ROS 2 parameter YAML (overrides the scenario)'
+    )
+    p.add_argument(
+        '--scenario', default='paper-vibration', help='scenario that provides the base parameters'
+    )
+    p.add_argument(
+        '--namespace', default='fsm', help='namespace of every node and topic (default fsm)'
+    )
+    p.add_argument(
+        '--record', type=Path, default=None, help='record a bag into this directory (analysis node)'
+    )
+    p.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        help='stop everything after this many seconds (wall clock)',
+    )
+    p.add_argument(
+        '--time-mode', choices=('lockstep', 'realtime'), default=None, help='plant time model'
+    )
+    p.add_argument('--mode', default=None, help='initial control mode')
+    p.add_argument('--no-vibration', action='store_true', help='run without the vibration source')
+    p.add_argument(
+        '--log-dir',
+        type=Path,
+        default=None,
+        help='folder for node logs and the merged parameter file',
+    )
+    p.add_argument('--quiet', action='store_true', help='print less')
+    return p
+
+
+def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
+    """Merged parameters and the folder for this launch."""
+    from fsm_analysis.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    per_node = node_params(scenario, mode=args.mode)
+    if args.params is not None:
+        per_node = merge(per_node, read_ros_yaml(args.params))
+    if args.mode is not None:
+        per_node['controller']['mode'] = args.mode
+    if args.time_mode is not None:
+        for node in ('plant_sim', 'vibration'):
+            per_node[node]['time_mode'] = args.time_mode
+    if args.no_vibration:
+        per_node['plant_sim']['disturbance'] = 'none'
+    if args.record is not None:
+        per_node['analysis']['output'] = str(args.record)
+    stamp = datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
+    log_dir = args.log_dir or Path('runs') / f'{stamp}-launch'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    return per_node, log_dir
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point."""
+    args = build_parser().parse_args(argv)
+    try:
+        per_node, log_dir = prepare(args)
+    except Exception as exc:
+        print(f'fsm-launch: {exc}', file=sys.stderr)
+        return 2
+    ns = args.namespace.strip('/') or 'fsm'
+    params_file = log_dir / 'params.yaml'
+    params_file.write_text(to_ros_yaml(per_node, ns))
+    graph = Graph(namespace=ns, params_file=params_file, log_dir=log_dir)
+    stop = {'flag': False}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop['flag'] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    lockstep = per_node['plant_sim'].get('time_mode', 'lockstep') == 'lockstep'
+    names = ['controller', 'plant_sim']
+    if per_node['plant_sim'].get('disturbance', 'base_accel') != 'none':
+        names.insert(0, 'vibration')
+    if args.record is not None:
+        names.insert(0, 'analysis')
+    for name in names:
+        graph.start(name, sim_time=lockstep and name in SIM_TIME_NODES)
+    if not args.quiet:
+        print(
+            f'fsm-launch: namespace /{ns}, {"lock-step" if lockstep else "real-time"}, parameters {params_file}'
+        )
+        for c in graph.children:
+            print(f'  {c.name:10s} pid {c.proc.pid:<7d} node /{ns}/{c.name:10s} log {c.log}')
+        print(
+            f'  topics: /{ns}/measured /{ns}/command /{ns}/base_accel /{ns}/controller/state /clock /diagnostics'
+        )
+        if args.record is not None:
+            print(f'  recording: {args.record}')
+        print(
+            f'  switch the law: fsm-ctl --namespace /{ns} mode arc   (ros2 param set /{ns}/controller mode arc)'
+        )
+        print('  Ctrl-C stops everything.', flush=True)
+    t0 = time.monotonic()
+    reason = 'interrupted'
+    while True:
+        if stop['flag']:
+            break
+        if args.duration is not None and time.monotonic() - t0 >= args.duration:
+            reason = f'duration {args.duration:g} s reached'
+            break
+        exited = [c for c in graph.children if c.proc.poll() is not None]
+        if exited:
+            c = exited[0]
+            reason = f'{c.name} exited with code {c.proc.returncode}'
+            break
+        time.sleep(0.02)
+    codes = graph.stop()
+    if not args.quiet:
+        print(
+            f'fsm-launch: {reason}; stopped '
+            + ', '.join(f'{n} ({code})' for n, code in codes.items())
+        )
+    return 0 if all(code == 0 for code in codes.values()) else 1
+
+
+if __name__ == '__main__':
+    os.environ.setdefault('PYTHONUNBUFFERED', '1')
+    raise SystemExit(main())

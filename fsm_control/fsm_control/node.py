@@ -1,0 +1,309 @@
+"""Controller node: measured (+ reference) -> command, with the law switchable at runtime.
+
+Every field of `ControllerConfig` is a ROS parameter (`mode`, `pid.p`, `dob.q_cutoff_hz`,
+`arc.k`, ...) declared with its description, unit and range. A set is validated by the core
+(`ControllerConfig.with_updates`): a rejection returns the core's reason and changes nothing;
+an accepted change -- a mode switch or any gain -- is applied bumplessly from the next sample.
+
+Lock-step: the command carries the stamp of the measurement it answers; a repeated stamp
+(the plant re-sent a sample) gets the same command again, without stepping the law twice.
+Watchdog: no valid measurement for `watchdog_timeout` -> 0 V, ERROR diagnostic, law reset;
+it recovers on the next measurement. NaN/Inf values are held by the law (last good command)
+and counted; malformed messages are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from fsm_msgs_py.errors import ContractError
+from fsm_msgs_py.units import ACTUATOR_FRAME
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
+from fsm_msgs_py import convert, qos, runtime, topics
+
+NODE_PARAMS = (
+    runtime.ParamSpec(
+        name='watchdog_timeout',
+        default=0.2,
+        description='No valid measurement for this long -> 0 V',
+        unit='s',
+        min=1e-4,
+        max=60.0,
+    ),
+    runtime.ParamSpec(
+        name='lossless',
+        default=True,
+        description='Reliable subscriptions (lock-step); false: sensor-data QoS',
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='state_every',
+        default=1,
+        description='Publish controller/state every N samples (0: never)',
+        min=0,
+        max=100000,
+    ),
+)
+
+
+def controller_specs(config: ControllerConfig) -> list[runtime.ParamSpec]:
+    """Parameter table of the controller, generated from the config dataclasses."""
+    specs = []
+    for name, value, info in config.params():
+        if name == 'dt':
+            specs.append(
+                runtime.ParamSpec(
+                    name='rate_hz',
+                    default=1.0 / value,
+                    description='Control rate',
+                    unit='Hz',
+                    min=1.0,
+                    read_only=True,
+                )
+            )
+            continue
+        specs.append(
+            runtime.ParamSpec(
+                name=name,
+                default=value,
+                description=info.description,
+                unit=info.unit,
+                min=info.min,
+                max=info.max,
+                choices=info.choices,
+                read_only=info.read_only,
+            )
+        )
+    return specs
+
+
+def _to_updates(values: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        if name in ('watchdog_timeout', 'lossless', 'state_every', 'use_sim_time'):
+            continue
+        if name == 'rate_hz':
+            out['dt'] = 1.0 / float(value)
+        elif name in ('model.num', 'model.den'):
+            out[name] = tuple(float(v) for v in value)
+        else:
+            out[name] = value
+    return out
+
+
+class ControllerNode(Node):
+    """The switchable FSM controller."""
+
+    def __init__(self) -> None:
+        super().__init__('controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
+        base = ControllerConfig()
+        values = runtime.declare(self, [*controller_specs(base), *NODE_PARAMS])
+        try:
+            self.config = base.with_updates(_to_updates(values))
+        except ConfigError as exc:
+            msg = f'invalid controller parameters: {exc}'
+            raise SystemExit(msg) from exc
+        self.watchdog_timeout = float(values['watchdog_timeout'])
+        self.state_every = int(values['state_every'])
+        self.switcher = ModeSwitcher(config=self.config, shape=(2,))
+        self._pending: ControllerConfig | None = None
+        self._lock = threading.Lock()
+        runtime.on_set_parameters(self, self._validate)
+
+        lossless = bool(values['lossless'])
+        self.pub_cmd = self.create_publisher(
+            Vector3Stamped, topics.COMMAND.name, qos.publisher_qos(topics.COMMAND)
+        )
+        self.pub_state = self.create_publisher(
+            convert.message_class(topics.CONTROLLER_STATE),
+            topics.CONTROLLER_STATE.name,
+            qos.publisher_qos(topics.CONTROLLER_STATE),
+        )
+        self.pub_mode = self.create_publisher(String, topics.CONTROLLER_MODE.name, qos.LATCHED)
+        self.create_subscription(
+            Vector3Stamped,
+            topics.MEASURED.name,
+            self._on_measured,
+            qos.subscriber_qos(topics.MEASURED, lossless=lossless),
+        )
+        self.create_subscription(
+            Vector3Stamped,
+            topics.REFERENCE.name,
+            self._on_reference,
+            qos.subscriber_qos(topics.REFERENCE, lossless=lossless),
+        )
+
+        self.reference = np.zeros(2)
+        self.stamps = convert.StampSequence(topic=topics.MEASURED.name)
+        self.last_stamp: int | None = None
+        self.last_msg: Vector3Stamped | None = None
+        self.samples = 0
+        self.malformed = 0
+        self.stale = 0
+        self.rejected_refs = 0
+        self.repeats = 0
+        self.watchdog_trips = 0
+        self.tripped = False
+        self.last_valid = time.monotonic()
+        self.compute = runtime.IntervalStats()
+        self.period = runtime.IntervalStats()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(self.watchdog_timeout / 5.0, 1e-3), self._watchdog, clock=steady)
+        self.diag = runtime.Diagnostics(
+            self, name=f'{self.get_fully_qualified_name()}', collect=self._diagnostics
+        )
+        self._publish_mode()
+        self.get_logger().info(
+            f'controller ready: mode {self.config.mode}, {1 / self.config.loop.dt:g} Hz, '
+            f'limit +-{self.config.loop.command_limit:g} V, watchdog {self.watchdog_timeout * 1e3:g} ms'
+        )
+
+    # -- parameters ---------------------------------------------------------------------------
+
+    def _validate(self, updates: Mapping[str, Any]) -> str | None:
+        local = {k: v for k, v in updates.items() if k in ('watchdog_timeout', 'state_every')}
+        core = _to_updates(updates)
+        with self._lock:
+            base = self._pending or self.config
+            try:
+                new = base.with_updates(core) if core else base
+            except ConfigError as exc:
+                return str(exc)
+            if 'watchdog_timeout' in local:
+                self.watchdog_timeout = float(local['watchdog_timeout'])
+            if 'state_every' in local:
+                self.state_every = int(local['state_every'])
+            if core:
+                self._pending = new
+        return None
+
+    def _apply_pending(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        old_mode = self.config.mode
+        self.switcher.configure(pending)
+        self.config = pending
+        if pending.mode != old_mode:
+            self.get_logger().info(f'mode {old_mode} -> {pending.mode} at sample {self.samples}')
+            self._publish_mode()
+
+    def _publish_mode(self) -> None:
+        self.pub_mode.publish(String(data=self.config.mode))
+
+    # -- data ---------------------------------------------------------------------------------
+
+    def _on_reference(self, msg: Vector3Stamped) -> None:
+        try:
+            _, ref = convert.vector3_to_array(msg, what='reference')
+        except ContractError:
+            self.rejected_refs += 1
+            return
+        self.reference = ref
+
+    def _on_measured(self, msg: Vector3Stamped) -> None:
+        t0 = time.perf_counter()
+        try:
+            stamp = convert.time_to_ns(msg.header.stamp)
+            y = np.array((float(msg.vector.x), float(msg.vector.y)))
+        except (ContractError, AttributeError, TypeError, ValueError):
+            self.malformed += 1
+            return
+        if stamp == self.last_stamp and self.last_msg is not None:
+            self.repeats += 1  # re-sent sample: answer again, do not step twice
+            self.pub_cmd.publish(self.last_msg)
+            return
+        try:
+            self.stamps.check(stamp)
+        except ContractError:
+            self.stale += 1
+            return
+        self._apply_pending()
+        law = self.switcher.law
+        u = self.switcher.step(y, self.reference)
+        if np.isfinite(y).all():
+            self.last_valid = time.monotonic()
+            if self.tripped:
+                self.tripped = False
+                self.get_logger().info('measurements resumed: watchdog cleared')
+        out = convert.array_to_vector3(u, stamp_ns=stamp, frame_id=ACTUATOR_FRAME, what='command')
+        self.pub_cmd.publish(out)
+        self.last_stamp = stamp
+        self.last_msg = out
+        self.samples += 1
+        if self.state_every and self.samples % self.state_every == 0:
+            state = convert.ControllerState(
+                stamp_ns=stamp,
+                mode=law.mode,
+                mode_id=law.mode_id,
+                error=np.nan_to_num(law.last_error),
+                velocity=law.velocity_estimate,
+                disturbance=law.disturbance_estimate,
+            )
+            self.pub_state.publish(convert.state_to_msg(state))
+        self.compute.add(time.perf_counter() - t0)
+        self.period.tick(t0)
+
+    def _watchdog(self) -> None:
+        if self.tripped or time.monotonic() - self.last_valid <= self.watchdog_timeout:
+            return
+        if self.samples == 0 and self.last_stamp is None:
+            return  # nothing to guard yet: the plant has not started
+        self.tripped = True
+        self.watchdog_trips += 1
+        self.switcher.reset()
+        self.stamps.reset()  # a restarted plant starts its clock again
+        self.last_stamp = None
+        self.last_msg = None
+        zero = convert.array_to_vector3(
+            [0.0, 0.0], stamp_ns=0, frame_id=ACTUATOR_FRAME, what='command'
+        )
+        zero.header.stamp = self.get_clock().now().to_msg()
+        self.pub_cmd.publish(zero)
+        self.get_logger().error(
+            f'no valid measurement for {self.watchdog_timeout * 1e3:g} ms: command 0 V'
+        )
+        self.diag.publish()
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        st = self.switcher.law.stats
+        values: dict[str, Any] = {
+            'mode': self.config.mode,
+            'samples': self.samples,
+            'watchdog': 'tripped' if self.tripped else 'ok',
+            'watchdog_trips': self.watchdog_trips,
+            'rejected_inputs': st.rejected_inputs,
+            'held_outputs': st.held_outputs,
+            'malformed_messages': self.malformed,
+            'stale_stamps': self.stale,
+            'repeated_samples': self.repeats,
+            'rejected_references': self.rejected_refs,
+            'saturated_samples': st.saturated_samples,
+            'mode_switches': self.switcher.switches,
+            **self.period.summary('period'),
+            **self.compute.summary('compute'),
+        }
+        if self.tripped:
+            return runtime.ERROR, 'watchdog: no valid measurement, command 0 V', values
+        if st.rejected_inputs or self.malformed:
+            return runtime.WARN, 'rejected inputs (held last good command)', values
+        return runtime.OK, f'running {self.config.mode}', values
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point (`fsm-controller`, `ros2 run fsm_control controller`)."""
+    return runtime.run(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

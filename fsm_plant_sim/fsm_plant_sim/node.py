@@ -1,0 +1,365 @@
+"""Plant simulator node: command + base_accel -> measured (and /clock in lock-step).
+
+Lock-step (default for experiments): the node owns simulated time. It publishes sample k
+(`measured`, stamped t_k, and `/clock`), waits until the command stamped t_k -- and, with a
+vibration source, the base acceleration of sample k -- has arrived, then advances exactly one
+control period. The run is therefore deterministic and gives the offline engine's numbers.
+If a sample gets no answer within `resend_timeout`, it is published again (the controller
+answers a repeated stamp with the same command), so a lost message cannot stall the loop.
+
+Real-time: a wall-clock timer at `rate_hz` applies the latest command and the latest base
+acceleration; stamps are the node's clock; timing statistics go to /diagnostics.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from fsm_msgs_py.errors import ContractError
+from fsm_msgs_py.units import MIRROR_FRAME
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_plant_sim import MirrorPlant, PlantConfig, PlantError
+from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
+
+RUNTIME_PARAMS = {'sensor.noise_rms', 'coupling'}
+
+NODE_PARAMS = (
+    runtime.ParamSpec(
+        name='rate_hz',
+        default=5000.0,
+        description='Control (sample) rate',
+        unit='Hz',
+        min=1.0,
+        max=1e6,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='time_mode',
+        default='lockstep',
+        description='lockstep: advance when the command arrives; realtime: wall-clock timer',
+        choices=('lockstep', 'realtime'),
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='seed',
+        default=0,
+        description='Seed of the sensor noise (same seed: same noise)',
+        min=0,
+        max=2**31 - 1,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='disturbance',
+        default='base_accel',
+        description='base_accel: wait for / use the vibration source; none: no disturbance',
+        choices=('base_accel', 'none'),
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='duration_s',
+        default=0.0,
+        description='Stop after this much simulated time (0: run until stopped)',
+        unit='s',
+        min=0.0,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='wait_for_subscribers',
+        default=1,
+        description='Start only when measured has this many subscribers',
+        min=0,
+        max=100,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='resend_timeout',
+        default=0.5,
+        description='Lock-step: publish an unanswered sample again after this long',
+        unit='s',
+        min=0.01,
+        max=60.0,
+    ),
+    runtime.ParamSpec(
+        name='clock_every',
+        default=1,
+        description='Publish /clock every N samples',
+        min=1,
+        max=100000,
+    ),
+)
+
+
+def _specs() -> list[runtime.ParamSpec]:
+    defaults = plant_params(PlantConfig())
+    specs = list(NODE_PARAMS)
+    for name, (desc, unit) in PLANT_PARAMS.items():
+        specs.append(
+            runtime.ParamSpec(
+                name=name,
+                default=defaults[name],
+                description=desc,
+                unit=unit,
+                read_only=name not in RUNTIME_PARAMS,
+            )
+        )
+    return specs
+
+
+class PlantNode(Node):
+    """The simulated mirror."""
+
+    def __init__(self) -> None:
+        super().__init__('plant_sim', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
+        values = runtime.declare(self, _specs())
+        self.rate = float(values['rate_hz'])
+        self.dt = 1.0 / self.rate
+        self.lockstep = values['time_mode'] == 'lockstep'
+        if values['time_mode'] not in ('lockstep', 'realtime'):
+            msg = f"time_mode must be 'lockstep' or 'realtime', got {values['time_mode']!r}"
+            raise SystemExit(msg)
+        self.use_accel = values['disturbance'] == 'base_accel'
+        self.duration = float(values['duration_s'])
+        self.wait_subs = int(values['wait_for_subscribers'])
+        self.resend_timeout = float(values['resend_timeout'])
+        self.clock_every = int(values['clock_every'])
+        try:
+            self.config = plant_config_from_params({k: values[k] for k in PLANT_PARAMS})
+        except PlantError as exc:
+            msg = f'invalid plant parameters: {exc}'
+            raise SystemExit(msg) from exc
+        self.seed = int(values['seed'])
+        self.plant = MirrorPlant(config=self.config, dt=self.dt, n_axes=2, seeds=(self.seed,))
+        self.coupling = np.asarray(self.config.coupling)
+        runtime.on_set_parameters(self, self._validate)
+        self.finished = threading.Event()
+
+        self.pub_meas = self.create_publisher(
+            Vector3Stamped, topics.MEASURED.name, qos.publisher_qos(topics.MEASURED)
+        )
+        self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK.name, qos.CLOCK)
+        lossless = self.lockstep
+        self.create_subscription(
+            Vector3Stamped,
+            topics.COMMAND.name,
+            self._on_command,
+            qos.subscriber_qos(topics.COMMAND, lossless=lossless),
+        )
+        if self.use_accel:
+            self.create_subscription(
+                AccelStamped,
+                topics.BASE_ACCEL.name,
+                self._on_accel,
+                qos.subscriber_qos(topics.BASE_ACCEL, lossless=lossless),
+            )
+
+        self.accel: dict[int, np.ndarray] = {}
+        self.latest_accel = np.zeros(2)
+        self.latest_cmd = np.zeros((1, 2))
+        self.pending_cmd: np.ndarray | None = None
+        self.started = False
+        self.last_progress = time.monotonic()
+        self.resends = 0
+        self.stale_commands = 0
+        self.bad_commands = 0
+        self.bad_accels = 0
+        self.late_accels = 0
+        self.period = runtime.IntervalStats()
+        self.latency = runtime.IntervalStats()
+        self.steps_t0 = time.monotonic()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.start_timer = self.create_timer(0.02, self._try_start, clock=steady)
+        if self.lockstep:
+            self.create_timer(min(0.1, self.resend_timeout / 2), self._resend, clock=steady)
+        self.diag = runtime.Diagnostics(
+            self, name=self.get_fully_qualified_name(), collect=self._diagnostics
+        )
+        self.get_logger().info(
+            f'plant ready: {values["time_mode"]} at {self.rate:g} Hz, seed {self.seed}, '
+            f'disturbance {values["disturbance"]}, noise {self.config.sensor.noise_rms:.4g} rad'
+        )
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def stamp_ns(self, k: int) -> int:
+        """Stamp of sample k (simulated time, ns)."""
+        return round(k * 1e9 / self.rate)
+
+    def _validate(self, updates: Mapping[str, Any]) -> str | None:
+        plant_updates = {k: v for k, v in updates.items() if k in PLANT_PARAMS}
+        if not plant_updates:
+            if 'resend_timeout' in updates:
+                self.resend_timeout = float(updates['resend_timeout'])
+            if 'clock_every' in updates:
+                self.clock_every = int(updates['clock_every'])
+            return None
+        try:
+            new = plant_config_from_params(plant_updates, base=self.config)
+        except PlantError as exc:
+            return str(exc)
+        self.config = new
+        self.coupling = np.asarray(new.coupling)
+        self.plant._sigma = new.sensor.noise_rms
+        return None
+
+    def _publish_sample(self) -> None:
+        k = self.plant.k
+        stamp = self.stamp_ns(k) if self.lockstep else self.get_clock().now().nanoseconds
+        y = self.plant.measured[0]
+        self.pub_meas.publish(
+            convert.array_to_vector3(y, stamp_ns=stamp, frame_id=MIRROR_FRAME, what='measured')
+        )
+        # /clock after the sample: the controller's answer does not wait for it
+        if self.lockstep and k % self.clock_every == 0:
+            self.pub_clock.publish(convert.clock_msg(stamp))
+        self.current_stamp = stamp
+        self.last_progress = time.monotonic()
+
+    def _ready(self) -> bool:
+        if self.pub_meas.get_subscription_count() < self.wait_subs:
+            return False
+        if self.count_publishers(topics.COMMAND.name) < 1:
+            return False
+        return not (self.use_accel and self.count_publishers(topics.BASE_ACCEL.name) < 1)
+
+    def _try_start(self) -> None:
+        if self.started or not self._ready():
+            return
+        self.started = True
+        self.start_timer.cancel()
+        self.steps_t0 = time.monotonic()
+        self.get_logger().info('graph complete: starting')
+        if self.lockstep:
+            self._publish_sample()
+        else:
+            self.create_timer(self.dt, self._tick)
+
+    # -- lock-step ----------------------------------------------------------------------------
+
+    def _on_command(self, msg: Vector3Stamped) -> None:
+        try:
+            stamp = convert.time_to_ns(msg.header.stamp)
+            u = np.array([[float(msg.vector.x), float(msg.vector.y)]])
+        except (ContractError, AttributeError, TypeError, ValueError):
+            self.bad_commands += 1
+            return
+        if not np.isfinite(u).all():
+            self.bad_commands += 1  # the plant's driver holds its last good value
+        if not self.lockstep:
+            self.latest_cmd = u
+            if 0 < stamp <= self.get_clock().now().nanoseconds:
+                self.latency.add((self.get_clock().now().nanoseconds - stamp) * 1e-9)
+            return
+        if not self.started or self.finished.is_set() or stamp != self.current_stamp:
+            self.stale_commands += 1
+            return
+        self.pending_cmd = u
+        self._advance()
+
+    def _on_accel(self, msg: AccelStamped) -> None:
+        try:
+            stamp, lin, _ = convert.msg_to_accel(msg)
+        except ContractError:
+            self.bad_accels += 1
+            return
+        a = lin[:2]
+        if not self.lockstep:
+            self.latest_accel = a
+            return
+        index = round(stamp * self.rate * 1e-9)
+        if index < self.plant.k:
+            self.late_accels += 1
+            return
+        self.accel[index] = a
+        if self.pending_cmd is not None and index == self.plant.k:
+            self._advance()
+
+    def _advance(self) -> None:
+        k = self.plant.k
+        if self.use_accel:
+            a = self.accel.pop(k, None)
+            if a is None:
+                return  # wait for the vibration source
+            d = (self.coupling * a)[None, :]
+        else:
+            d = None
+        u, self.pending_cmd = self.pending_cmd, None
+        if u is None:
+            return
+        self.plant.step(u, d)
+        if self.duration and self.plant.k * self.dt >= self.duration - 0.5 * self.dt:
+            self._publish_sample()
+            self.get_logger().info(f'simulated {self.plant.k} samples ({self.duration:g} s): done')
+            self.finished.set()
+            return
+        self._publish_sample()
+
+    def _resend(self) -> None:
+        if (
+            not self.started
+            or self.finished.is_set()
+            or time.monotonic() - self.last_progress < self.resend_timeout
+        ):
+            return
+        self.resends += 1
+        self._publish_sample()
+
+    # -- real time ----------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        self.period.tick()
+        d = (self.coupling * self.latest_accel)[None, :] if self.use_accel else None
+        self.plant.step(self.latest_cmd, d)
+        self._publish_sample()
+        if self.duration and self.plant.k * self.dt >= self.duration:
+            self.finished.set()
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        elapsed = max(time.monotonic() - self.steps_t0, 1e-9)
+        values: dict[str, Any] = {
+            'time_mode': 'lockstep' if self.lockstep else 'realtime',
+            'samples': self.plant.k,
+            'sim_time_s': self.plant.k * self.dt,
+            'steps_per_s': self.plant.k / elapsed if self.started else 0.0,
+            'resends': self.resends,
+            'stale_commands': self.stale_commands,
+            'rejected_commands': self.bad_commands,
+            'rejected_accels': self.bad_accels,
+            'late_accels': self.late_accels,
+            'saturated_samples': self.plant.saturated_samples,
+            'buffered_accels': len(self.accel),
+            **self.period.summary('period'),
+            **self.latency.summary('meas_to_cmd_latency'),
+        }
+        if not self.started:
+            return (
+                runtime.WARN,
+                'waiting for the graph (subscribers / command / base_accel)',
+                values,
+            )
+        if self.lockstep and time.monotonic() - self.last_progress > 2 * self.resend_timeout:
+            return runtime.WARN, 'lock-step stalled: waiting for command or base_accel', values
+        return runtime.OK, 'running', values
+
+    def close(self) -> None:
+        """Log the totals."""
+        self.get_logger().info(
+            f'plant stopped at sample {self.plant.k} ({self.plant.k * self.dt:.3f} s)'
+        )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point (`fsm-plant-sim`, `ros2 run fsm_plant_sim plant_sim`)."""
+    return runtime.run(PlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,279 @@
+"""Vibration-source node: publishes `base_accel`, the acceleration at the mirror base.
+
+The series comes from a PSD profile (seeded, sine-on-random optional) through the mount, or
+from a recording (CSV table acceleration, or the `base_accel` topic of a bag). Under
+lock-step the node follows `/clock` and keeps `lead_s` of samples published ahead of the
+plant, one AccelStamped per sample stamped with its sample time, so the plant never starves
+(samples go out in bursts; the stamps, not the arrival times, carry the timing). In
+real-time mode it publishes a block of `block_s` every `block_s` on a wall-clock timer.
+`enabled:=false` publishes zeros while the series keeps advancing with time, so re-enabling
+resumes the same series as if it had never been off.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fsm_msgs_py.units import BASE_FRAME
+from geometry_msgs.msg import AccelStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_vibration.errors import VibrationError
+from fsm_vibration.params import VIBRATION_PARAMS, vibration_config_from_params, vibration_params
+from fsm_vibration.replay import Recording, ReplayStream
+from fsm_vibration.source import ReplayConfig, ReplaySource, VibrationConfig, VibrationSource
+
+NODE_PARAMS = (
+    runtime.ParamSpec(
+        name='rate_hz',
+        default=5000.0,
+        description='Sample rate (the plant rate)',
+        unit='Hz',
+        min=1.0,
+        max=1e6,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='time_mode',
+        default='lockstep',
+        description='lockstep: follow /clock; realtime: wall-clock timer',
+        choices=('lockstep', 'realtime'),
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='enabled',
+        default=True,
+        description='Publish the vibration (false: zeros, the series keeps advancing)',
+    ),
+    runtime.ParamSpec(
+        name='gain',
+        default=1.0,
+        description='Scale of the published acceleration',
+        min=0.0,
+        max=1e3,
+    ),
+    runtime.ParamSpec(
+        name='lead_s',
+        default=0.05,
+        description='Lock-step: publish this far ahead of /clock',
+        unit='s',
+        min=0.001,
+        max=10.0,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='block_s',
+        default=0.01,
+        description='Real-time: publish period and block length',
+        unit='s',
+        min=0.0005,
+        max=1.0,
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='replay',
+        default='',
+        description='Replay a recording instead: CSV of table acceleration (t, ax, ay[, az]) or a bag with base_accel',
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='replay_loop', default=False, description='Loop the recording', read_only=True
+    ),
+)
+
+
+def _specs() -> list[runtime.ParamSpec]:
+    defaults = vibration_params(VibrationConfig())
+    specs = list(NODE_PARAMS)
+    for name, (desc, unit) in VIBRATION_PARAMS.items():
+        specs.append(
+            runtime.ParamSpec(
+                name=name, default=defaults[name], description=desc, unit=unit, read_only=True
+            )
+        )
+    return specs
+
+
+def recording_from_bag(path: str) -> Recording:
+    """The `base_accel` topic of a rosbag2 MCAP bag as a recording (already at the mirror base).
+
+    Read with the `mcap` reader and decoded by rclpy itself (the message bytes are exactly
+    what a publisher sent), in log-time order across split files.
+    """
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+
+    p = Path(path)
+    files = sorted(p.glob('*.mcap')) if p.is_dir() else [p]
+    if not files:
+        msg = f'{path}: no .mcap file to replay'
+        raise VibrationError(msg)
+    samples: list[tuple[int, float, float, float]] = []
+    for file in files:
+        try:
+            with file.open('rb') as fh:
+                for _, channel, message in make_reader(fh).iter_messages():
+                    if channel.topic.rsplit('/', 1)[-1] != topics.BASE_ACCEL.name:
+                        continue
+                    m = deserialize_message(message.data, AccelStamped)
+                    lin = m.accel.linear
+                    samples.append((convert.time_to_ns(m.header.stamp), lin.x, lin.y, lin.z))
+        except Exception as exc:
+            msg = f'{file}: cannot read the bag ({exc}); a killed recording needs fsm-bag recover'
+            raise VibrationError(msg) from exc
+    if len(samples) < 2:
+        msg = f'{path}: no base_accel samples to replay'
+        raise VibrationError(msg)
+    samples.sort()
+    t = np.array([s[0] for s in samples], dtype=float) * 1e-9
+    return Recording(t=t - t[0], accel=np.array([s[1:] for s in samples]), source=path)
+
+
+class VibrationNode(Node):
+    """The vibration table (or a replayed recording)."""
+
+    def __init__(self) -> None:
+        super().__init__('vibration', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
+        values = runtime.declare(self, _specs())
+        self.rate = float(values['rate_hz'])
+        self.dt = 1.0 / self.rate
+        self.lockstep = values['time_mode'] == 'lockstep'
+        self.enabled = bool(values['enabled'])
+        self.gain = float(values['gain'])
+        self.lead = max(1, round(float(values['lead_s']) * self.rate))
+        self.block = max(1, round(float(values['block_s']) * self.rate))
+        try:
+            self.source = self._open(values)
+        except VibrationError as exc:
+            msg = f'invalid vibration parameters: {exc}'
+            raise SystemExit(msg) from exc
+        runtime.on_set_parameters(self, self._validate)
+        self.finished = threading.Event()
+        self.pub = self.create_publisher(
+            AccelStamped, topics.BASE_ACCEL.name, qos.publisher_qos(topics.BASE_ACCEL)
+        )
+        self.next_index = 0
+        self.clock_index = -1
+        self.published = 0
+        self.exhausted = False
+        if self.lockstep:
+            self.create_subscription(ClockMsg, topics.CLOCK.name, self._on_clock, qos.CLOCK)
+            self.create_timer(0.02, self._top_up, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.t0_ns: int | None = None
+            self.create_timer(
+                self.block * self.dt,
+                self._realtime_block,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
+        self.diag = runtime.Diagnostics(
+            self, name=self.get_fully_qualified_name(), collect=self._diagnostics
+        )
+        self.get_logger().info(
+            f'vibration ready: {self.describe}, {self.rate:g} Hz, {"lock-step" if self.lockstep else "real-time"}'
+        )
+
+    def _open(self, values: dict[str, Any]) -> Any:
+        replay = str(values['replay'])
+        if replay:
+            path = Path(replay)
+            if path.is_dir() or path.suffix in ('.mcap', '.db3'):
+                rec = recording_from_bag(replay)
+                self.describe = f'replay of bag {replay}'
+                return ReplayStream(rec, dt=self.dt, n_axes=2, loop=bool(values['replay_loop']))
+            # A CSV holds table acceleration: it goes through the same mount as the profile.
+            cfg = vibration_config_from_params({k: values[k] for k in VIBRATION_PARAMS})
+            self.describe = f'replay of {replay}'
+            return ReplaySource(
+                config=ReplayConfig(path=replay, loop=bool(values['replay_loop']), mount=cfg.mount),
+                dt=self.dt,
+                n_axes=2,
+            )
+        cfg = vibration_config_from_params({k: values[k] for k in VIBRATION_PARAMS})
+        self.describe = f'profile {cfg.profile}, seed {cfg.seed}'
+        return VibrationSource(config=cfg, dt=self.dt, n_axes=2)
+
+    def _validate(self, updates: Mapping[str, Any]) -> str | None:
+        if 'gain' in updates:
+            g = float(updates['gain'])
+            if not g >= 0:
+                return f'gain must be >= 0, got {g}'
+            self.gain = g
+        if 'enabled' in updates:
+            self.enabled = bool(updates['enabled'])
+        return None
+
+    def _take(self, n: int) -> np.ndarray:
+        try:
+            block = self.source.next(n)
+        except VibrationError:
+            self.exhausted = True
+            return np.zeros((0, 2))
+        mirror = block if isinstance(block, np.ndarray) else block.mirror
+        return np.asarray(mirror, dtype=float)
+
+    def _publish(self, rows: np.ndarray, first_stamp_ns: int, step_ns: float) -> None:
+        scale = self.gain if self.enabled else 0.0
+        for i, a in enumerate(rows):
+            stamp = first_stamp_ns + round(i * step_ns)
+            msg = convert.accel_to_msg(
+                (scale * a[0], scale * a[1], 0.0), None, stamp_ns=stamp, frame_id=BASE_FRAME
+            )
+            self.pub.publish(msg)
+        self.published += len(rows)
+
+    # -- lock-step ----------------------------------------------------------------------------
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self.clock_index = round(convert.time_to_ns(msg.clock) * self.rate * 1e-9)
+        self._top_up()
+
+    def _top_up(self) -> None:
+        if self.exhausted or self.pub.get_subscription_count() < 1:
+            return
+        target = max(self.clock_index, 0) + self.lead
+        n = target - self.next_index
+        if n <= 0:
+            return
+        rows = self._take(n)
+        self._publish(rows, round(self.next_index * 1e9 / self.rate), 1e9 / self.rate)
+        self.next_index += len(rows)
+
+    # -- real time ----------------------------------------------------------------------------
+
+    def _realtime_block(self) -> None:
+        if self.exhausted or self.pub.get_subscription_count() < 1:
+            return
+        now = self.get_clock().now().nanoseconds
+        rows = self._take(self.block)
+        self._publish(rows, now, 1e9 / self.rate)
+        self.next_index += len(rows)
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        values = {
+            'source': self.describe,
+            'enabled': self.enabled,
+            'gain': self.gain,
+            'published': self.published,
+            'next_sample': self.next_index,
+            'lead_samples': self.next_index - max(self.clock_index, 0) if self.lockstep else 0,
+        }
+        if self.exhausted:
+            return runtime.WARN, 'recording exhausted: publishing nothing', values
+        return runtime.OK, 'publishing' if self.enabled else 'disabled (zeros)', values
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point (`fsm-vibration`, `ros2 run fsm_vibration vibration_source`)."""
+    return runtime.run(VibrationNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,162 @@
+"""The lock-step graph (separate processes, real DDS) against the offline engine."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fsm_analysis.engine import simulate, vibration_disturbance
+from fsm_analysis.scenario import load_scenario
+from fsm_bringup.params import node_params, to_ros_yaml
+from fsm_msgs_py.convert import msg_to_state, time_to_ns, vector3_to_array
+from geometry_msgs.msg import Vector3Stamped
+from sensor_msgs.msg import JointState
+
+from fsm_msgs_py import qos
+from fsm_vibration import Coupling
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+BIN = Path(sys.executable).parent
+N = 3000  # 0.6 s at 5 kHz: ~10 periods of the slowest closed-loop mode
+
+
+def _graph_params(tmp_path: Path, mode: str, extra: dict[str, dict] | None = None) -> Path:
+    sc = load_scenario('paper-vibration')
+    per = node_params(sc, mode=mode)
+    per['plant_sim'].update({'duration_s': N * sc.dt, 'wait_for_subscribers': 2})
+    per['controller']['state_every'] = 1
+    for node, params in (extra or {}).items():
+        per[node].update(params)
+    path = tmp_path / 'graph.yaml'
+    path.write_text(to_ros_yaml(per, 'fsm'))
+    return path
+
+
+def _start(procs, params: Path, nodes=('vibration', 'controller', 'plant_sim')):
+    exe = {
+        'plant_sim': 'fsm-plant-sim',
+        'vibration': 'fsm-vibration',
+        'controller': 'fsm-controller',
+    }
+    return {
+        n: procs.start(
+            [str(BIN / exe[n]), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)],
+            name=n,
+        )
+        for n in nodes
+    }
+
+
+def _engine(mode: str, n: int, schedule=()):
+    sc = load_scenario('paper-vibration')
+    dist = vibration_disturbance(
+        sc.vibration, Coupling(gain=sc.plant.coupling), dt=sc.dt, n_steps=n, seeds=(0,)
+    )
+    return simulate(
+        controller=replace(sc.controller, mode=mode),
+        plant=sc.plant,
+        n_steps=n,
+        seeds=(0,),
+        disturbance=dist,
+        schedule=schedule,
+    )
+
+
+@pytest.mark.parametrize('mode', ['pid', 'arc'])
+def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, mode: str) -> None:
+    listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    nodes = _start(procs, _graph_params(tmp_path, mode))
+    listener.wait_for(
+        lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish its duration'
+    )
+    assert nodes['plant_sim'].returncode == 0, procs.output(nodes['plant_sim'])
+    listener.wait_for(lambda: len(listener.get('/fsm/measured')) >= N + 1, 10, 'all samples')
+    meas = listener.get('/fsm/measured')
+    stamps = [time_to_ns(m.header.stamp) for m in meas]
+    # lock-step: every sample exactly once (re-sent samples are the same stamp)
+    uniq = dict(zip(stamps, meas, strict=True))
+    assert sorted(uniq) == [round(k * 1e9 / 5000) for k in range(N + 1)]
+    y_graph = np.array([vector3_to_array(uniq[s])[1] for s in sorted(uniq)])[:N]
+    trace = _engine(mode, N)
+    y_engine = trace.measured[:, 0, :]
+    assert np.max(np.abs(y_graph - y_engine)) <= 1e-9
+    # commands by stamp too: a re-sent sample is answered again with the same command
+    cmds = {
+        time_to_ns(m.header.stamp): vector3_to_array(m)[1] for m in listener.get('/fsm/command')
+    }
+    u_graph = np.array([cmds[s] for s in sorted(uniq)[:N]])
+    assert np.max(np.abs(u_graph - trace.command[:, 0, :])) <= 1e-9
+
+
+def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
+    tmp_path: Path, procs, listener
+) -> None:
+    listener.subscribe('/fsm/controller/state', JointState, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    nodes = _start(
+        procs, _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': 4000 * 2e-4}})
+    )
+    listener.wait_for(
+        lambda: len(listener.get('/fsm/controller/state')) > 300, 60, 'the graph to run'
+    )
+    ctl = subprocess.run(
+        [str(BIN / 'fsm-ctl'), 'mode', 'arc'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert ctl.returncode == 0, ctl.stderr
+    # rejected sets: the reason comes back, nothing changes
+    for param, value, reason in (
+        ('mode', 'bogus', 'unknown mode'),
+        ('pid.p', '-1', 'pid.p'),
+        ('dob.q_order', '1', 'q_order must be >= 2'),
+    ):
+        bad = subprocess.run(
+            [str(BIN / 'fsm-ctl'), 'set', 'controller', param, value],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert bad.returncode == 1
+        assert reason in bad.stderr
+    got = subprocess.run(
+        [str(BIN / 'fsm-ctl'), 'get', 'controller', 'mode'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert got.stdout.strip() == 'arc'
+    got = subprocess.run(
+        [str(BIN / 'fsm-ctl'), 'get', 'controller', 'dob.q_order'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert got.stdout.strip() == '2'
+    listener.wait_for(lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish')
+    states = [msg_to_state(m) for m in listener.get('/fsm/controller/state')]
+    modes = [s.mode for s in states]
+    assert 'arc' in modes
+    k_switch = modes.index('arc')
+    assert all(m == 'pid' for m in modes[:k_switch])
+    assert all(m == 'arc' for m in modes[k_switch:])
+    # The same switch at the same sample in the offline engine gives the same run
+    n = len(states)
+    trace = _engine('pid', n, schedule=[(k_switch, 'arc')])
+    meas = {
+        time_to_ns(m.header.stamp): vector3_to_array(m)[1] for m in listener.get('/fsm/measured')
+    }
+    y_graph = np.array([meas[round(k * 1e9 / 5000)] for k in range(n)])
+    assert np.max(np.abs(y_graph - trace.measured[:, 0, :])) <= 1e-9
+    du = np.abs(np.diff(trace.command[:, 0, :], axis=0)).max(axis=1)
+    assert du[k_switch - 1] <= np.max(np.delete(du, k_switch - 1))

@@ -1,0 +1,206 @@
+"""Watchdog, NaN inputs and clean shutdown of real node processes."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from fsm_msgs_py.convert import array_to_vector3, time_to_ns, vector3_to_array
+from geometry_msgs.msg import Vector3Stamped
+
+from fsm_msgs_py import qos
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+BIN = Path(sys.executable).parent
+
+
+def _controller_diag(listener) -> list[tuple[int, str, dict[str, str]]]:
+    out = []
+    for arr in listener.get('/diagnostics'):
+        for st in arr.status:
+            if st.name.endswith('/controller'):
+                out.append(
+                    (
+                        st.level[0] if isinstance(st.level, bytes) else int(st.level),
+                        st.message,
+                        {kv.key: kv.value for kv in st.values},
+                    )
+                )
+    return out
+
+
+def test_watchdog_trips_on_plant_loss_and_recovers(
+    tmp_path: Path, procs, listener, params_file
+) -> None:
+    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    params = params_file(
+        {
+            'controller': {'watchdog_timeout': 0.2},
+            'plant_sim': {'disturbance': 'none', 'sensor.noise_rms': 1e-6},
+        }
+    )
+    ctl = procs.start(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='controller',
+    )
+    plant = procs.start(
+        [
+            str(BIN / 'fsm-plant-sim'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='plant',
+    )
+    listener.wait_for(lambda: len(listener.get('/fsm/command')) > 500, 60, 'the loop to run')
+    procs.stop(plant, signal.SIGKILL)
+    n_before = len(listener.get('/fsm/command'))
+    listener.wait_for(
+        lambda: any(level == 2 for level, _, _ in _controller_diag(listener)),
+        10,
+        'an ERROR diagnostic',
+    )
+    cmds = listener.get('/fsm/command')[n_before - 1 :]
+    zero = [m for m in cmds if m.vector.x == 0.0 and m.vector.y == 0.0]
+    assert zero, 'the watchdog must command 0 V'
+    _level, message, values = next(d for d in _controller_diag(listener) if d[0] == 2)
+    assert 'watchdog' in message
+    assert values['watchdog'] == 'tripped'
+    # a new plant process: the controller accepts its fresh clock and recovers
+    n_zero = len(listener.get('/fsm/command'))
+    plant2 = procs.start(
+        [
+            str(BIN / 'fsm-plant-sim'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='plant2',
+    )
+    listener.wait_for(
+        lambda: len(listener.get('/fsm/command')) > n_zero + 500, 60, 'the loop to resume'
+    )
+    after = listener.get('/fsm/command')[n_zero + 100 :]
+    assert any(m.vector.x != 0.0 for m in after)
+    listener.wait_for(lambda: _controller_diag(listener)[-1][0] == 0, 10, 'diagnostics back to OK')
+    assert _controller_diag(listener)[-1][2]['watchdog'] == 'ok'
+    assert ctl.poll() is None
+    assert procs.stop(plant2) == 0
+    assert procs.stop(ctl) == 0
+
+
+def test_nan_measurements_never_reach_the_command(procs, listener, params_file) -> None:
+    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    params = params_file({'controller': {'watchdog_timeout': 5.0, 'mode': 'arc'}})
+    ctl = procs.start(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='controller',
+    )
+    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
+    listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
+    rng = np.random.default_rng(0)
+    bad_values = [math.nan, math.inf, -math.inf, 1e300]
+    sent = 0
+    for k in range(400):
+        y = rng.normal(0, 5e-5, 2)
+        if k % 7 == 3:
+            y[k % 2] = bad_values[k % 4]
+        msg = Vector3Stamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 200000, 10**9)
+        msg.vector.x, msg.vector.y = float(y[0]), float(y[1])
+        pub.publish(msg)
+        sent += 1
+        time.sleep(0.001)
+    malformed = array_to_vector3([0.0, 0.0], stamp_ns=0)
+    malformed.header.stamp.nanosec = 2**32 - 1  # out of range: dropped, counted
+    pub.publish(malformed)
+    listener.wait_for(
+        lambda: len(listener.get('/fsm/command')) >= sent, 20, 'one command per measurement'
+    )
+    cmds = listener.get('/fsm/command')
+    u = np.array([vector3_to_array(m)[1] for m in cmds])
+    assert np.all(np.isfinite(u))
+    assert np.all(np.abs(u) <= 10.0)
+    # an element with a bad input holds the previous command of that element
+    by_stamp = {time_to_ns(m.header.stamp): vector3_to_array(m)[1] for m in cmds}
+    for k in range(1, 400):
+        if k % 7 == 3:
+            axis = k % 2
+            assert by_stamp[k * 200000][axis] == by_stamp[(k - 1) * 200000][axis]
+    expected = sum(1 for k in range(400) if k % 7 == 3)
+    listener.wait_for(
+        lambda: any(
+            int(d[2].get('rejected_inputs', 0)) >= expected for d in _controller_diag(listener)
+        ),
+        10,
+        'counters',
+    )
+    last = _controller_diag(listener)[-1][2]
+    assert int(last['rejected_inputs']) == expected
+    assert int(last['malformed_messages']) + int(last['stale_stamps']) >= 1
+    assert procs.stop(ctl) == 0
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_launch_stops_everything_within_2_s(tmp_path: Path, procs, sig: int) -> None:
+    launch = procs.start(
+        [str(BIN / 'fsm-launch'), '--log-dir', str(tmp_path / 'logs'), '--duration', '120'],
+        name='launch',
+    )
+    deadline = time.monotonic() + 60
+    logs = tmp_path / 'logs'
+    while time.monotonic() < deadline:
+        text = (logs / 'plant_sim.log').read_text() if (logs / 'plant_sim.log').exists() else ''
+        if 'graph complete' in text:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail('the graph did not start: ' + procs.output(launch))
+    out = subprocess.run(
+        ['ps', '-o', 'pid=', '--ppid', str(launch.pid)], capture_output=True, text=True, check=False
+    )
+    children = [int(p) for p in out.stdout.split()]
+    assert len(children) == 3
+    t0 = time.monotonic()
+    os.kill(launch.pid, sig)
+    launch.wait(timeout=10)
+    elapsed = time.monotonic() - t0
+    assert launch.returncode == 0, procs.output(launch)
+    assert elapsed < 2.0
+    for pid in children:
+        assert (
+            not Path(f'/proc/{pid}').exists()
+            or 'zombie' in Path(f'/proc/{pid}/status').read_text().lower()
+        )
+    text = procs.output(launch)
+    assert 'vibration (0)' in text
+    assert 'controller (0)' in text
+    assert 'plant_sim (0)' in text

@@ -1,0 +1,134 @@
+"""Packaging promises: colcon builds every ament_python package, the core never imports rclpy."""
+
+from __future__ import annotations
+
+import ast
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = (
+    'fsm_msgs_py',
+    'fsm_control',
+    'fsm_plant_sim',
+    'fsm_vibration',
+    'fsm_analysis',
+    'fsm_bringup',
+)
+EXECUTABLES = {
+    'fsm_msgs_py': (),
+    'fsm_control': ('controller',),
+    'fsm_plant_sim': ('plant_sim',),
+    'fsm_vibration': ('vibration_source',),
+    'fsm_analysis': ('analysis', 'replay', 'experiment', 'analyze', 'bag', 'sysid'),
+    'fsm_bringup': ('launch', 'ctl', 'demo'),
+}
+#: Modules that talk ROS; everything else in the packages is the pure core.
+ROS_FACING = {'node.py', 'replay_node.py'}
+
+
+@pytest.mark.slow
+def test_colcon_build_installs_every_package(tmp_path: Path) -> None:
+    colcon = Path(sys.executable).parent / 'colcon'
+    assert colcon.exists(), 'colcon-core is a dev dependency'
+    src = tmp_path / 'ws' / 'src'
+    src.mkdir(parents=True)
+    for pkg in PACKAGES:
+        shutil.copytree(
+            ROOT / pkg,
+            src / pkg,
+            ignore=shutil.ignore_patterns('__pycache__', '*.egg-info', 'build'),
+        )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(('AMENT_', 'COLCON_'))}
+    proc = subprocess.run(
+        [str(colcon), 'build'],
+        cwd=tmp_path / 'ws',
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    install = tmp_path / 'ws' / 'install'
+    for pkg in PACKAGES:
+        assert (install / pkg / 'share' / pkg / 'package.xml').is_file()
+        assert (
+            install / pkg / 'share' / 'ament_index' / 'resource_index' / 'packages' / pkg
+        ).is_file()
+        for exe in EXECUTABLES[pkg]:
+            path = install / pkg / 'lib' / pkg / exe
+            assert path.is_file(), f'ros2 run {pkg} {exe} would not find {path}'
+            assert os.access(path, os.X_OK)
+    assert list(
+        (install / 'fsm_analysis' / 'share' / 'fsm_analysis' / 'scenarios').glob('paper-*.yaml')
+    )
+    # an installed entry point really runs from the install space
+    site = sorted(str(p) for p in install.glob('*/lib/python3*/site-packages'))
+    run = subprocess.run(
+        [str(install / 'fsm_bringup' / 'lib' / 'fsm_bringup' / 'ctl'), '--help'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**env, 'PYTHONPATH': os.pathsep.join(site)},
+        check=False,
+    )
+    assert run.returncode == 0, run.stderr
+    assert 'fsm-ctl' in run.stdout or 'usage' in run.stdout.lower()
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize('pkg', ['fsm_control', 'fsm_plant_sim', 'fsm_vibration', 'fsm_analysis'])
+def test_core_never_imports_rclpy(pkg: str) -> None:
+    ros = {
+        'rclpy',
+        'geometry_msgs',
+        'sensor_msgs',
+        'std_msgs',
+        'rosgraph_msgs',
+        'diagnostic_msgs',
+        'rcl_interfaces',
+        'builtin_interfaces',
+    }
+    # the contract's names, units and errors are plain Python; its converters and QoS are not
+    ros_contract = {'fsm_msgs_py.convert', 'fsm_msgs_py.qos', 'fsm_msgs_py.runtime'}
+    for path in (ROOT / pkg / pkg).rglob('*.py'):
+        if path.name in ROS_FACING:
+            continue
+        bad = {m for m in _imports(path) if m.split('.')[0] in ros or m in ros_contract}
+        assert not bad, f'{path.relative_to(ROOT)} imports {bad}: the core must stay ROS-free'
+
+
+def test_every_package_has_the_ament_files() -> None:
+    for pkg in PACKAGES:
+        base = ROOT / pkg
+        for rel in (
+            'package.xml',
+            'setup.py',
+            'setup.cfg',
+            f'resource/{pkg}',
+            f'{pkg}/__init__.py',
+            f'{pkg}/py.typed',
+        ):
+            assert (base / rel).exists(), f'{pkg}/{rel} missing'
+        cfg = (base / 'setup.cfg').read_text()
+        assert f'install_scripts=$base/lib/{pkg}' in cfg
+    for forbidden in ('setup.py', 'setup.cfg', 'package.xml'):
+        assert not (ROOT / forbidden).exists(), (
+            f'no {forbidden} at the root: pyproject.toml installs everything'
+        )
