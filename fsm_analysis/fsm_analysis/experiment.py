@@ -67,11 +67,18 @@ class ExperimentResult:
         msg = f'no case {condition}/{mode} in this result'
         raise KeyError(msg)
 
+    @property
+    def by_condition(self) -> bool:
+        """True when every condition comes from one scenario (the paper's layout)."""
+        return len({c.condition for c in self.cases}) == len({c.scenario for c in self.cases})
+
     def tables(self) -> dict[str, dict[str, dict[str, float]]]:
-        """tables[condition][mode][max|mean|rms] in urad."""
+        """tables[condition][mode][max|mean|rms] in urad (keyed by scenario name instead when
+        several scenarios share a condition)."""
         out: dict[str, dict[str, dict[str, float]]] = {}
         for c in self.cases:
-            out.setdefault(c.condition, {})[c.mode] = c.metrics.as_dict()
+            key = c.condition if self.by_condition else c.scenario
+            out.setdefault(key, {})[c.mode] = c.metrics.as_dict()
         return out
 
 

@@ -31,6 +31,18 @@ def ratios(tables: Tables) -> dict[str, dict[str, float]]:
     return out
 
 
+def _order(tables: Tables) -> list[str]:
+    """Paper conditions first, then any other key (scenario names) in given order."""
+    return [c for c in paper.CONDITIONS if c in tables] + [
+        c for c in tables if c not in paper.CONDITIONS
+    ]
+
+
+def _reference(cond: str) -> Mapping[str, Mapping[str, float]]:
+    """Published rows to compare with: the paper's condition, or Table 3 for other vibration runs."""
+    return paper.TABLES.get(cond, paper.TABLES['vibration'] if cond != 'static' else {})
+
+
 def _fmt(v: float) -> str:
     return f'{v:9.3f}' if abs(v) < 1000 else f'{v:9.1f}'
 
@@ -38,18 +50,18 @@ def _fmt(v: float) -> str:
 def text_tables(tables: Tables) -> str:
     """Side-by-side tables for the terminal (model | paper, urad)."""
     lines = []
-    for cond in (c for c in paper.CONDITIONS if c in tables):
-        lines.append(f'{TITLES[cond]} (urad; model | paper)')
+    for cond in _order(tables):
+        lines.append(f'{TITLES.get(cond, cond)} (urad; model | paper)')
         lines.append(f'  {"":8s}' + ''.join(f'{m.upper():>22s}' for m in paper.METRICS))
         for mode, row in tables[cond].items():
-            pub = paper.TABLES.get(cond, {}).get(mode)
+            pub = _reference(cond).get(mode)
             cells = ''
             for m in paper.METRICS:
                 ref = f'{pub[m]:9.3f}' if pub else f'{"-":>9s}'
                 cells += f'  {_fmt(row[m])} | {ref}'
             lines.append(f'  {LABELS.get(mode, mode):8s}{cells}')
         r = ratios({cond: tables[cond]})[cond]
-        pr = ratios({cond: paper.TABLES[cond]})[cond]
+        pr = ratios({cond: _reference(cond)})[cond]
         if r:
             lines.append(
                 '  RMS ratios: '
@@ -65,18 +77,18 @@ def text_tables(tables: Tables) -> str:
 def markdown_tables(tables: Tables) -> str:
     """The same tables as Markdown."""
     out = []
-    for cond in (c for c in paper.CONDITIONS if c in tables):
-        out.append(f'### {TITLES[cond]}\n')
+    for cond in _order(tables):
+        out.append(f'### {TITLES.get(cond, cond)}\n')
         out.append(
             '| control | MAX model | MAX paper | MEAN model | MEAN paper | RMS model | RMS paper |'
         )
         out.append('|---|---:|---:|---:|---:|---:|---:|')
         for mode, row in tables[cond].items():
-            pub = paper.TABLES.get(cond, {}).get(mode, {})
+            pub = _reference(cond).get(mode, {})
             cells = ' | '.join(f'{row[m]:.3f} | {pub.get(m, math.nan):.3f}' for m in paper.METRICS)
             out.append(f'| {LABELS.get(mode, mode)} | {cells} |')
         r = ratios({cond: tables[cond]})[cond]
-        pr = ratios({cond: paper.TABLES[cond]})[cond]
+        pr = ratios({cond: _reference(cond)})[cond]
         if r:
             out.append('')
             out.append(

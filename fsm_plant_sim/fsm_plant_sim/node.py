@@ -90,8 +90,8 @@ NODE_PARAMS = (
     ),
     runtime.ParamSpec(
         name='clock_every',
-        default=1,
-        description='Publish /clock every N samples',
+        default=10,
+        description='Publish /clock every N samples (stamps carry every sample; /clock paces the vibration source and ROS time)',
         min=1,
         max=100000,
     ),
@@ -172,6 +172,7 @@ class PlantNode(Node):
         self.bad_commands = 0
         self.bad_accels = 0
         self.late_accels = 0
+        self.missed_cycles = 0
         self.period = runtime.IntervalStats()
         self.latency = runtime.IntervalStats()
         self.steps_t0 = time.monotonic()
@@ -315,7 +316,12 @@ class PlantNode(Node):
     # -- real time ----------------------------------------------------------------------------
 
     def _tick(self) -> None:
-        self.period.tick()
+        now = time.perf_counter()
+        last = self.period._last  # noqa: SLF001
+        if last is not None:
+            # a tick that comes k periods late stands for k-1 missed cycles
+            self.missed_cycles += max(0, round((now - last) / self.dt) - 1)
+        self.period.tick(now)
         d = (self.coupling * self.latest_accel)[None, :] if self.use_accel else None
         self.plant.step(self.latest_cmd, d)
         self._publish_sample()
@@ -336,6 +342,7 @@ class PlantNode(Node):
             'late_accels': self.late_accels,
             'saturated_samples': self.plant.saturated_samples,
             'buffered_accels': len(self.accel),
+            'missed_cycles': self.missed_cycles,
             **self.period.summary('period'),
             **self.latency.summary('meas_to_cmd_latency'),
         }

@@ -240,7 +240,9 @@ class VibrationNode(Node):
             return
         target = max(self.clock_index, 0) + self.lead
         n = target - self.next_index
-        if n <= 0:
+        # Top up in bursts of at least half the lead: one wake-up per lead/2 samples instead
+        # of one per /clock message keeps this process off the plant's critical path.
+        if n <= 0 or (n < self.lead // 2 and self.next_index > 0):
             return
         rows = self._take(n)
         self._publish(rows, round(self.next_index * 1e9 / self.rate), 1e9 / self.rate)

@@ -146,9 +146,8 @@ def _run(args: argparse.Namespace, names: Sequence[str], tag: str, title: str) -
         progress=progress,
     )
     sim_s = time.perf_counter() - t0
-    found = (
-        findings(result, diagnose=not args.no_diagnose) if set(modes) >= set(paper.MODES) else []
-    )
+    paper_layout = result.by_condition and set(modes) >= set(paper.MODES)
+    found = findings(result, diagnose=not args.no_diagnose) if paper_layout else []
     out = _out_dir(args.out, tag)
     files = write_outputs(result, found, out, plots=not args.no_plots, title=title)
     print(text_tables(result.tables()))

@@ -1,0 +1,223 @@
+"""Benchmark of the ROS 2 graph (issue 5).
+
+1. Raw rclpy ping-pong: two processes bounce a Vector3Stamped with the suite's stream QoS
+   and executor; round trips per second.
+2. Lock-step steps per second of the full graph (plant, vibration, controller as separate
+   processes; optionally the recorder), measured in the same run, and the ratio to (1).
+3. Real-time mode at 1 kHz for 30 s: period p50/p99/max and its error, missed cycles,
+   measurement-to-command latency p99 (from the plant's /diagnostics).
+
+    python bench/graph.py [--json PATH] [--realtime-s 30] [--samples 20000] [--record]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+BIN = Path(sys.executable).parent
+PING = textwrap.dedent("""
+    import sys, time, rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from fsm_msgs_py import qos, runtime
+    role, n = sys.argv[1], int(sys.argv[2])
+    rclpy.init()
+    node = rclpy.create_node('bench_' + role)
+    ex = runtime.make_executor(); ex.add_node(node)
+    if role == 'pong':
+        pub = node.create_publisher(Vector3Stamped, 'bench_pong', qos.STREAM_PUB)
+        node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos.STREAM_SUB_LOSSLESS)
+        t0 = time.time()
+        while time.time() - t0 < 120 and rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
+    else:
+        pub = node.create_publisher(Vector3Stamped, 'bench_ping', qos.STREAM_PUB)
+        got = [0]
+        def cb(m):
+            got[0] += 1
+            if got[0] < n:
+                pub.publish(m)
+        node.create_subscription(Vector3Stamped, 'bench_pong', cb, qos.STREAM_SUB_LOSSLESS)
+        while pub.get_subscription_count() < 1 or node.count_publishers('bench_pong') < 1:
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(1.0)
+        t = time.perf_counter(); pub.publish(Vector3Stamped())
+        while got[0] < n:
+            ex.spin_once(timeout_sec=0.1)
+        print(n / (time.perf_counter() - t), flush=True)
+""")
+
+
+def ping_pong(n: int) -> float:
+    env = dict(os.environ)
+    pong = subprocess.Popen([sys.executable, '-c', PING, 'pong', str(n)], env=env)
+    try:
+        out = subprocess.run(
+            [sys.executable, '-c', PING, 'ping', str(n)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+        )
+        return float(out.stdout.strip().splitlines()[-1])
+    finally:
+        pong.terminate()
+        pong.wait(timeout=10)
+
+
+def _launch(
+    tmp: Path, params: dict[str, dict[str, Any]], extra: list[str]
+) -> subprocess.CompletedProcess[str]:
+    pfile = tmp / 'over.yaml'
+    pfile.write_text(
+        yaml.safe_dump({f'/fsm/{k}': {'ros__parameters': v} for k, v in params.items()})
+    )
+    return subprocess.run(
+        [
+            str(BIN / 'fsm-launch'),
+            '--params',
+            str(pfile),
+            '--log-dir',
+            str(tmp / 'logs'),
+            '--quiet',
+            '--duration',
+            '600',
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+
+
+def _stamp(line: str) -> float:
+    return float(line.split('[')[2].split(']')[0])
+
+
+def lockstep(samples: int, record: bool) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        extra = ['--record', str(tmp / 'bag')] if record else []
+        _launch(tmp, {'plant_sim': {'duration_s': samples / 5000.0}}, extra)
+        log = (tmp / 'logs' / 'plant_sim.log').read_text().splitlines()
+        start = next(_stamp(line) for line in log if 'graph complete' in line)
+        end = next(_stamp(line) for line in log if 'samples (' in line)
+        return {'samples': samples, 'wall_s': end - start, 'steps_per_s': samples / (end - start)}
+
+
+def realtime(seconds: float, rate: float) -> dict[str, float]:
+    import rclpy  # noqa: PLC0415
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+
+    last: dict[str, str] = {}
+    rclpy.init()
+    node = rclpy.create_node('bench_diag')
+
+    def cb(msg: Any) -> None:
+        for st in msg.status:
+            if st.name.endswith('/plant_sim'):
+                last.clear()
+                last.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', cb, 100)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.1)
+
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        # A timing run: the paper's 5 kHz gains cannot be used at 1 kHz (two samples of latency
+        # are then 2 ms, beyond what the 44 Hz mirror tolerates), so a slow integral loop holds
+        # the mirror while the node's timing is measured; no vibration (its profile exceeds 500 Hz).
+        ctl = {
+            'rate_hz': rate,
+            'velocity.cutoff_hz': 200.0,
+            'pid.d_cutoff_hz': 200.0,
+            'feedback.alpha': 0.0,
+            'pid.p': 0.0,
+            'pid.i': 500.0,
+            'pid.d': 0.0,
+            'dob.q_cutoff_hz': 50.0,
+        }
+        params = {'plant_sim': {'rate_hz': rate, 'duration_s': seconds}, 'controller': ctl}
+        _launch(tmp, params, ['--time-mode', 'realtime', '--no-vibration'])
+    time.sleep(0.5)
+    stop.set()
+    th.join()
+    node.destroy_node()
+    rclpy.shutdown()
+    period = 1e6 / rate
+    out = {
+        k: float(v)
+        for k, v in last.items()
+        if k.startswith(('period_', 'meas_to_cmd', 'missed', 'samples'))
+    }
+    for k in ('p50', 'p99', 'max'):
+        if f'period_{k}_us' in out:
+            out[f'period_error_{k}_us'] = out[f'period_{k}_us'] - period
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--json', type=Path, default=None)
+    p.add_argument('--samples', type=int, default=20000, help='lock-step samples')
+    p.add_argument('--realtime-s', type=float, default=30.0)
+    p.add_argument(
+        '--record', action='store_true', help='also measure the lock-step with the recorder'
+    )
+    args = p.parse_args()
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    pp = ping_pong(5000)
+    print(
+        f'raw rclpy ping-pong ({os.environ.get("FSM_EXECUTOR", "events")} executor): {pp:,.0f} round trips/s'
+    )
+    ls = lockstep(args.samples, record=False)
+    print(
+        f'lock-step graph (plant + vibration + controller): {ls["steps_per_s"]:,.0f} steps/s -> ratio {ls["steps_per_s"] / pp:.2f} (target >= 0.7)'
+    )
+    doc: dict[str, Any] = {
+        'ping_pong_round_trips_per_s': pp,
+        'lockstep': ls,
+        'ratio': ls['steps_per_s'] / pp,
+    }
+    if args.record:
+        lr = lockstep(args.samples, record=True)
+        print(
+            f'lock-step graph + recorder: {lr["steps_per_s"]:,.0f} steps/s -> ratio {lr["steps_per_s"] / pp:.2f}'
+        )
+        doc['lockstep_recording'] = lr
+    if args.realtime_s > 0:
+        rt = realtime(args.realtime_s, 1000.0)
+        print(
+            f'real-time 1 kHz for {args.realtime_s:g} s: period p50 {rt.get("period_p50_us", float("nan")):.0f} us, '
+            f'p99 {rt.get("period_p99_us", float("nan")):.0f} us, max {rt.get("period_max_us", float("nan")):.0f} us; '
+            f'missed cycles {rt.get("missed_cycles", float("nan")):.0f}; '
+            f'measurement-to-command latency p99 {rt.get("meas_to_cmd_latency_p99_us", float("nan")):.0f} us'
+        )
+        doc['realtime_1khz'] = rt
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=2) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

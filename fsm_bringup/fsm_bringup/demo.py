@@ -1,0 +1,276 @@
+"""`fsm-demo`: the paper's experiment through the ROS 2 graph, end to end.
+
+    fsm-demo [--quick] [--out DIR] [--json PATH]
+
+It launches the plant simulator, vibration source, controller and recorder as separate
+processes in lock-step, runs a static phase and a vibration phase, switches the controller
+PID -> DOB -> ARC in each through the parameter services (what `ros2 param set` does),
+records one bag, analyses it, prints Tables 2 and 3 beside the paper with the ratios, writes
+figures and a report under `runs/<timestamp>/`, and stops everything cleanly (Ctrl-C too:
+the bag is closed and still analysed).
+
+Agreement with the offline engine: the same schedule (switch samples from the bag, the
+recorded base acceleration as the disturbance) re-run by `fsm_analysis.engine` gives the
+same tables; the demo prints the largest deviation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from fsm_bringup.launch import Graph
+from fsm_bringup.params import node_params, to_ros_yaml
+
+MODES = ('pid', 'dob', 'arc')
+CONDITIONS = ('static', 'vibration')
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plan:
+    """Segment length and settling time (simulated seconds)."""
+
+    segment_s: float
+    settle_s: float
+
+    @property
+    def segments(self) -> list[tuple[str, str]]:
+        """(condition, mode) in run order."""
+        return [(c, m) for c in CONDITIONS for m in MODES]
+
+
+FULL = Plan(segment_s=3.0, settle_s=0.5)
+QUICK = Plan(segment_s=0.6, settle_s=0.15)
+
+
+class Conductor:
+    """An rclpy node in the demo process: counts samples, switches modes, shows progress."""
+
+    def __init__(self, namespace: str, rate: float) -> None:
+        import rclpy
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.parameter_client import AsyncParameterClient
+
+        from fsm_msgs_py import qos, topics
+        from fsm_msgs_py.convert import time_to_ns
+
+        if not rclpy.ok():
+            rclpy.init(args=['fsm_demo'])
+        self.rclpy = rclpy
+        self.node = rclpy.create_node('fsm_demo', start_parameter_services=False)
+        self.rate = rate
+        self.sample = -1
+        self._time_to_ns = time_to_ns
+        ns = '/' + namespace.strip('/')
+        self.node.create_subscription(
+            Vector3Stamped, f'{ns}/{topics.MEASURED.name}', self._on_measured, qos.STREAM_SUB_SENSOR
+        )
+        self.controller = AsyncParameterClient(self.node, f'{ns}/controller')
+        self.vibration = AsyncParameterClient(self.node, f'{ns}/vibration')
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def _on_measured(self, msg: Any) -> None:
+        k = round(self._time_to_ns(msg.header.stamp) * self.rate * 1e-9)
+        with self.lock:
+            self.sample = max(self.sample, k)
+
+    def current(self) -> int:
+        """Latest sample seen."""
+        with self.lock:
+            return self.sample
+
+    def set_param(self, client: Any, name: str, value: Any, timeout: float = 10.0) -> None:
+        """Set a parameter and wait for the answer; raise with the node's reason."""
+        from rclpy.parameter import Parameter
+
+        future = client.set_parameters([Parameter(name, value=value)])
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                msg = f'no answer setting {name}'
+                raise RuntimeError(msg)
+            time.sleep(0.002)
+        result = future.result().results[0]
+        if not result.successful:
+            msg = f'{name}={value!r} rejected: {result.reason}'
+            raise RuntimeError(msg)
+
+    def close(self) -> None:
+        """Stop spinning and leave ROS."""
+        self.stop.set()
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _out_dir(arg: str | None) -> Path:
+    if arg:
+        return Path(arg)
+    return Path('runs') / datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')
+
+
+def run_graph(
+    out: Path, plan: Plan, *, namespace: str = 'fsm', stream: Any = sys.stdout
+) -> dict[str, Any]:
+    """Run the schedule through the graph; returns what happened (samples, switches)."""
+    from fsm_analysis.scenario import load_scenario
+
+    scenario = load_scenario('paper-vibration')
+    per_node = node_params(scenario, mode='pid')
+    rate = float(per_node['plant_sim']['rate_hz'])
+    per_node['plant_sim'].update({'duration_s': 0.0, 'wait_for_subscribers': 2})
+    per_node['vibration']['enabled'] = False
+    per_node['controller']['state_every'] = 1
+    per_node['analysis']['output'] = str(out / 'bag')
+    logs = out / 'logs'
+    logs.mkdir(parents=True, exist_ok=True)
+    params_file = logs / 'params.yaml'
+    params_file.write_text(to_ros_yaml(per_node, namespace))
+    graph = Graph(namespace=namespace, params_file=params_file, log_dir=logs)
+    interrupted = {'flag': False}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        interrupted['flag'] = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    conductor = None
+    events: list[dict[str, Any]] = []
+    seg_n = round(plan.segment_s * rate)
+    try:
+        for name in ('analysis', 'vibration', 'controller', 'plant_sim'):
+            graph.start(name, sim_time=name == 'analysis')
+        print(
+            f'graph: {", ".join(f"{c.name} (pid {c.proc.pid})" for c in graph.children)}; logs {logs}',
+            file=stream,
+            flush=True,
+        )
+        conductor = Conductor(namespace, rate)
+        t0 = time.monotonic()
+        while conductor.current() < 0:
+            if interrupted['flag'] or time.monotonic() - t0 > 60 or graph.alive() != graph.children:
+                msg = (
+                    'the graph did not start (see the logs)'
+                    if not interrupted['flag']
+                    else 'interrupted'
+                )
+                raise RuntimeError(msg)
+            time.sleep(0.02)
+        t_start = time.monotonic()
+        for i, (condition, mode) in enumerate(plan.segments):
+            if i > 0:
+                prev_cond = plan.segments[i - 1][0]
+                if condition != prev_cond:
+                    conductor.set_param(conductor.vibration, 'enabled', condition == 'vibration')
+                conductor.set_param(conductor.controller, 'mode', mode)
+            events.append(
+                {'condition': condition, 'mode': mode, 'requested_at_sample': conductor.current()}
+            )
+            end = (i + 1) * seg_n
+            while conductor.current() < end:
+                if interrupted['flag']:
+                    msg = 'interrupted'
+                    raise KeyboardInterrupt(msg)
+                if graph.alive() != graph.children:
+                    dead = [c.name for c in graph.children if c.proc.poll() is not None]
+                    msg = f'{", ".join(dead)} stopped unexpectedly (see {logs})'
+                    raise RuntimeError(msg)
+                k = conductor.current()
+                wall = time.monotonic() - t_start
+                print(
+                    f'\r  {condition:9s} {mode.upper():4s} sim {k / rate:6.2f} s / {len(plan.segments) * plan.segment_s:.1f} s'
+                    f'   {k / max(wall, 1e-9):6.0f} samples/s ',
+                    end='',
+                    file=stream,
+                    flush=True,
+                )
+                time.sleep(0.1)
+        print(file=stream)
+        return {
+            'rate_hz': rate,
+            'samples': conductor.current(),
+            'events': events,
+            'interrupted': False,
+        }
+    except KeyboardInterrupt:
+        print(
+            '\ninterrupted: stopping the graph, the bag is closed cleanly', file=stream, flush=True
+        )
+        return {
+            'rate_hz': rate,
+            'samples': conductor.current() if conductor else 0,
+            'events': events,
+            'interrupted': True,
+        }
+    finally:
+        if conductor is not None:
+            conductor.close()
+        codes = graph.stop(timeout=5.0)
+        print(
+            'stopped: ' + ', '.join(f'{n} ({c})' for n, c in codes.items()), file=stream, flush=True
+        )
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface."""
+    p = argparse.ArgumentParser(prog='fsm-demo', description=__doc__.split('\n\n')[0])
+    p.add_argument(
+        '--quick',
+        action='store_true',
+        help=f'{QUICK.segment_s:g} s segments instead of {FULL.segment_s:g} s',
+    )
+    p.add_argument('--out', default=None, help='output folder (default runs/<timestamp>)')
+    p.add_argument('--json', default=None, help='write the tables (and the bag path) as JSON')
+    p.add_argument('--namespace', default='fsm')
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point."""
+    args = build_parser().parse_args(argv)
+    plan = QUICK if args.quick else FULL
+    out = _out_dir(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    print(
+        f'fsm-demo: {len(plan.segments)} segments of {plan.segment_s:g} s simulated '
+        f'({", ".join(f"{c}/{m}" for c, m in plan.segments)}) -> {out}',
+        flush=True,
+    )
+    try:
+        run = run_graph(out, plan, namespace=args.namespace)
+    except RuntimeError as exc:
+        print(f'fsm-demo: {exc}', file=sys.stderr)
+        return 1
+    from fsm_bringup.demo_report import report  # noqa: PLC0415
+
+    doc = report(out, plan, run)
+    doc['wall_time_s'] = time.monotonic() - t0
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + '\n')
+    print(
+        f'fsm-demo: done in {doc["wall_time_s"]:.0f} s; report {out / "report.md"}, bag {out / "bag"}'
+    )
+    return 130 if run['interrupted'] else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
