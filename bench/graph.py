@@ -119,8 +119,8 @@ def lockstep(samples: int, record: bool) -> dict[str, float]:
 
 
 def realtime(seconds: float, rate: float) -> dict[str, float]:
-    import rclpy  # noqa: PLC0415
-    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
 
     last: dict[str, str] = {}
     rclpy.init()

@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -57,11 +57,11 @@ class Conductor:
 
     def __init__(self, namespace: str, rate: float) -> None:
         import rclpy
+        from fsm_msgs_py.convert import time_to_ns
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.parameter_client import AsyncParameterClient
 
         from fsm_msgs_py import qos, topics
-        from fsm_msgs_py.convert import time_to_ns
 
         if not rclpy.ok():
             rclpy.init(args=['fsm_demo'])
@@ -122,7 +122,7 @@ class Conductor:
 def _out_dir(arg: str | None) -> Path:
     if arg:
         return Path(arg)
-    return Path('runs') / datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')
+    return Path('runs') / datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
 
 
 def run_graph(
@@ -259,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RuntimeError as exc:
         print(f'fsm-demo: {exc}', file=sys.stderr)
         return 1
-    from fsm_bringup.demo_report import report  # noqa: PLC0415
+    from fsm_bringup.demo_report import report
 
     doc = report(out, plan, run)
     doc['wall_time_s'] = time.monotonic() - t0

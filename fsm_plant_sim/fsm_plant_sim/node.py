@@ -317,7 +317,7 @@ class PlantNode(Node):
 
     def _tick(self) -> None:
         now = time.perf_counter()
-        last = self.period._last  # noqa: SLF001
+        last = self.period._last
         if last is not None:
             # a tick that comes k periods late stands for k-1 missed cycles
             self.missed_cycles += max(0, round((now - last) / self.dt) - 1)
