@@ -10,6 +10,7 @@ fsm-experiment design         # recompute the gains from the design rules
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -223,6 +224,34 @@ def _design() -> int:
     return 0
 
 
+def _sensitivity(args: argparse.Namespace) -> int:
+    from fsm_analysis.sensitivity import study
+
+    rows = study(progress=lambda m: print(f'  {m}', file=sys.stderr, flush=True))
+    print('Predicted RMS [urad] when the design rules change (PID always MIGO at Ms <= 1.4;')
+    print('noise and coupling re-calibrated to the two PID figures each time):')
+    print(
+        f'{"latency":>8s} {"add-on Ms":>9s} {"Q cutoff":>9s} {"ARC K":>7s} {"DOB vib":>8s} {"ARC vib":>8s} '
+        f'{"PID/ARC":>8s} {"DOB/ARC":>8s} {"DOB st.":>8s} {"ARC st.":>8s}'
+    )
+    for r in rows:
+        print(
+            f'{r.latency_samples:8d} {r.addon_ms:9.2g} {r.q_cutoff_hz:9.1f} {r.arc_k:7.3f} {r.vibration["dob"]:8.2f} '
+            f'{r.vibration["arc"]:8.2f} {r.pid_over_arc:8.2f} {r.dob_over_arc:8.2f} {r.static["dob"]:8.3f} {r.static["arc"]:8.3f}'
+        )
+    print(
+        f'paper: PID/ARC {paper.CLAIMED_PID_OVER_ARC}, DOB/ARC {paper.CLAIMED_DOB_OVER_ARC} (abstract), '
+        f'static DOB {paper.TABLES["static"]["dob"]["rms"]}, static ARC {paper.TABLES["static"]["arc"]["rms"]}'
+    )
+    if args.json:
+        doc = [
+            dataclasses.asdict(r) | {'pid_over_arc': r.pid_over_arc, 'dob_over_arc': r.dob_over_arc}
+            for r in rows
+        ]
+        Path(args.json).write_text(json.dumps(doc, indent=2) + '\n')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface."""
     parser = argparse.ArgumentParser(prog='fsm-experiment', description=__doc__.split('\n\n')[0])
@@ -249,6 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser('list', help='bundled scenarios')
     sub.add_parser('calibrate', help='recompute the calibrated noise and coupling')
     sub.add_parser('design', help='recompute the gains from the design rules')
+    sens = sub.add_parser(
+        'sensitivity', help='predicted comparison for other latencies and robustness bounds'
+    )
+    sens.add_argument('--json', default=None)
     return parser
 
 
@@ -272,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == 'calibrate':
             return _calibrate()
+        if args.command == 'sensitivity':
+            return _sensitivity(args)
         return _design()
     except AnalysisError as exc:
         print(f'fsm-experiment: {exc}', file=sys.stderr)
