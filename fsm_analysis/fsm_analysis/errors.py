@@ -17,3 +17,7 @@ class IncompleteBagError(BagError):
 
 class ScenarioError(AnalysisError):
     """A scenario file or experiment request is invalid."""
+
+
+class SysIdError(AnalysisError):
+    """System identification cannot run on the given data; the message says what is missing."""
