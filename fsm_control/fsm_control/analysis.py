@@ -9,8 +9,8 @@ The law is linearized exactly (`lti.linearize`). The loop is broken at the plant
     L = -(C_y P_yu + C_v P_vu),  S = 1/(1+L),  T = L/(1+L),
 
 and the closed loop (inputs r, d, n; outputs e_meas = r - y - n, e_true = r - theta, u)
-gives every transfer the reports need: noise to error is -S (measured) or T (true angle),
-disturbance to error is -P_yd S.
+gives every transfer the reports need: noise to error is -S (measured) or z^m T (true angle,
+m the measurement latency in samples: the same magnitude as T), disturbance to error -P_yd S.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -35,10 +36,21 @@ from fsm_control.config import LoopConfig
 from fsm_control.errors import ConfigError, ControlError
 
 FloatArray = NDArray[np.float64]
+# Reductions called directly (ndarray.max/sum go through a Python wrapper: slower on the hot path).
+_max_reduce = np.maximum.reduce
+_sum_reduce = np.add.reduce
 
 #: Largest |angle| accepted as a measurement or reference [rad]. A fast steering mirror moves
 #: milliradians; anything beyond a radian is a broken sensor or message, treated like NaN.
 MEASUREMENT_LIMIT = 1.0
+#: Largest |velocity| accepted from a velocity sensor (`velocity.source: measured`) [rad/s]:
+#: a full radian in 0.1 ms. Beyond it the sample is rejected like a NaN, since such a value
+#: would otherwise wind the states up (or overflow the command to inf).
+VELOCITY_LIMIT = 1e4
+#: Samples of measurement, command and velocity every law keeps for its successor: a law with
+#: filters of its own (the DOB's observer) warms them up on this history at a switch, so it
+#: starts with the estimate it would have had, had it been running (51 ms at 5 kHz).
+HISTORY_SAMPLES = 256
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,8 +64,13 @@ class Handover:
 
     All arrays have the law's shape. `u_unsat` is the last command before saturation and
     `c` the last compensation; the new law starts from the same PID and velocity states,
-    initialises its own compensation from `disturbance` / `c`, and absorbs any remaining
-    difference into the integrator, so the command does not jump.
+    initialises its own compensation from `disturbance` / `c` (or from the history), and
+    absorbs any remaining difference into the integrator, so the command does not jump.
+
+    `y_hist`, `u_hist`, `v_hist` are the last samples (oldest first, up to `HISTORY_SAMPLES`)
+    of the measurement, the command and the velocity estimate. `addon` holds the copies of the
+    law's own states and `addon_key` says what they are valid for: a new law whose
+    `_addon_key()` equals it continues from them exactly.
     """
 
     mode: str
@@ -70,6 +87,11 @@ class Handover:
     mu: FloatArray
     sat: FloatArray
     disturbance: FloatArray
+    y_hist: FloatArray | None = None
+    u_hist: FloatArray | None = None
+    v_hist: FloatArray | None = None
+    addon_key: Hashable = None
+    addon: tuple[FloatArray, ...] = ()
 
 
 @dataclass(kw_only=True)
@@ -123,7 +145,22 @@ class ControlLaw(abc.ABC):
         self._alpha = loop.feedback.alpha
         self._lim = loop.command_limit
         self._ylim = MEASUREMENT_LIMIT
+        self._vlim = VELOCITY_LIMIT
         self.stats = LawStats()
+        # Scratch arrays of the hot path (never state: free between two calls of _step).
+        self._t1 = np.zeros(self.shape)
+        self._t2 = np.zeros(self.shape)
+        self._e = np.zeros(self.shape)
+        self._r_zero = np.zeros(self.shape)
+        self._r_zero.flags.writeable = False
+        # History ring (HISTORY_SAMPLES rows per signal), with a view per row.
+        hist = HISTORY_SAMPLES
+        self._hist_y = np.zeros((hist, *self.shape))
+        self._hist_u = np.zeros((hist, *self.shape))
+        self._hist_v = np.zeros((hist, *self.shape))
+        self._hist_rows = [(self._hist_y[i], self._hist_u[i], self._hist_v[i]) for i in range(hist)]
+        self._hist_i = 0
+        self._hist_n = 0
         self._setup()
         self.reset()
 
@@ -148,8 +185,19 @@ class ControlLaw(abc.ABC):
         """Called with the saturated command of this sample."""
 
     def _init_addon(self, h: Handover) -> FloatArray:
-        """Initialise the add-on from a hand-over; return the compensation it now gives."""
+        """Initialise the add-on from a hand-over; return the compensation it now gives.
+
+        Not called when the hand-over carries add-on states this law can continue from (same
+        `_addon_key()`): those are copied and the compensation is the hand-over's `c`.
+        """
         return np.zeros(self.shape)
+
+    def _addon_key(self) -> Hashable:
+        """What the add-on states are valid for (None: never continue from a hand-over).
+
+        The default is conservative: the same law class with the same loop and section.
+        """
+        return (type(self), self.loop, self.config)
 
     def _disable_nonlinear(self) -> None:
         """Remove the add-on's nonlinearities (projection bounds), for linearization."""
@@ -165,6 +213,10 @@ class ControlLaw(abc.ABC):
         """Back to the initial state (as constructed)."""
         shape = self.shape
         self._started = False
+        self._hist_i = 0
+        self._hist_n = 0
+        # Elements that have not had a valid sample yet (start-up is per element).
+        self._fresh = np.ones(shape, dtype=bool)
         self._y_prev = np.zeros(shape)
         self._r_prev = np.zeros(shape)
         self._e_prev = np.zeros(shape)
@@ -207,9 +259,10 @@ class ControlLaw(abc.ABC):
         array is a fresh copy and is always finite and within the command limit.
         """
         y = np.asarray(measured, dtype=float)
-        r = np.zeros(self.shape) if reference is None else np.asarray(reference, dtype=float)
-        if y.shape != self.shape or r.shape != self.shape:
-            msg = f'{self.mode}: expected arrays of shape {self.shape}, got {y.shape} and {r.shape}'
+        r = self._r_zero if reference is None else np.asarray(reference, dtype=float)
+        shape = self.shape
+        if y.shape != shape or r.shape != shape:
+            msg = f'{self.mode}: expected arrays of shape {shape}, got {y.shape} and {r.shape}'
             raise ControlError(msg)
         vel: FloatArray | None = None
         if self._measured_velocity:
@@ -217,16 +270,34 @@ class ControlLaw(abc.ABC):
                 msg = f"{self.mode}: velocity.source is 'measured' but step() got no velocity"
                 raise ControlError(msg)
             vel = np.asarray(velocity, dtype=float)
+            if vel.shape != shape:
+                msg = f'{self.mode}: expected a velocity of shape {shape}, got {vel.shape}'
+                raise ControlError(msg)
         self.stats.steps += 1
         lim = self._ylim
-        ok = np.abs(y).max() <= lim and np.abs(r).max() <= lim
+        t = self._t1  # scratch, free between two steps
+        # NaN compares False, so a NaN anywhere makes the sample go the guarded way.
+        ok = _max_reduce(np.abs(y, out=t), None) <= lim
+        if reference is not None:
+            ok = ok and _max_reduce(np.abs(r, out=t), None) <= lim
         if vel is not None:
-            ok = ok and bool(np.isfinite(vel).all())
+            ok = ok and _max_reduce(np.abs(vel, out=t), None) <= self._vlim
         u = self._step(y, r, vel) if ok else self._step_guarded(y, r, vel)
         return u.copy()
 
+    def history(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The recorded (y, u, v) samples, oldest first, each of shape (n, *shape) (copies)."""
+        n, i = self._hist_n, self._hist_i
+        idx = np.arange(i - n, i) % HISTORY_SAMPLES
+        return (
+            np.take(self._hist_y, idx, axis=0),
+            np.take(self._hist_u, idx, axis=0),
+            np.take(self._hist_v, idx, axis=0),
+        )
+
     def handover(self) -> Handover:
         """Snapshot of the shared state for the next law (copies)."""
+        y_hist, u_hist, v_hist = self.history()
         return Handover(
             mode=self.mode,
             started=self._started,
@@ -242,6 +313,11 @@ class ControlLaw(abc.ABC):
             mu=self._mu.copy(),
             sat=self._sat.copy(),
             disturbance=np.array(self.disturbance_estimate, dtype=float),
+            y_hist=y_hist,
+            u_hist=u_hist,
+            v_hist=v_hist,
+            addon_key=self._addon_key(),
+            addon=tuple(s.copy() for s in self._addon_states()),
         )
 
     def accept(self, h: Handover) -> None:
@@ -250,9 +326,24 @@ class ControlLaw(abc.ABC):
             msg = f'hand-over of shape {h.u.shape} to a law of shape {self.shape}'
             raise ControlError(msg)
         self._started = h.started
+        self._fresh[...] = not h.started
         for name in ('y_prev', 'r_prev', 'e_prev', 'v', 'integ', 'dstate', 'u', 'u_unsat', 'sat'):
             getattr(self, f'_{name}')[...] = getattr(h, name)
-        c_new = self._init_addon(h)
+        self._accept_history(h)
+        states = self._addon_states()
+        key = self._addon_key()
+        if (
+            key is not None
+            and h.addon_key == key
+            and len(h.addon) == len(states)
+            and all(a.shape == s.shape for a, s in zip(h.addon, states, strict=True))
+        ):
+            # The same add-on (only other parameters changed): continue exactly where it was.
+            for s, a in zip(states, h.addon, strict=True):
+                s[...] = a
+            c_new = h.c.copy()
+        else:
+            c_new = self._init_addon(h)
         self._c[...] = c_new
         # What this law would have commanded at the last sample from the state it now holds;
         # the difference to what was really commanded goes into the integrator (bumpless).
@@ -262,50 +353,118 @@ class ControlLaw(abc.ABC):
         self._integ += h.u_unsat - u_new
         self._mu[...] = mu + (h.u_unsat - u_new)
 
+    def _accept_history(self, h: Handover) -> None:
+        self._hist_i = self._hist_n = 0
+        if h.y_hist is None or h.u_hist is None or h.v_hist is None:
+            return
+        n = min(len(h.y_hist), HISTORY_SAMPLES)
+        if n == 0 or h.y_hist.shape[1:] != self.shape:
+            return
+        self._hist_y[:n] = h.y_hist[-n:]
+        self._hist_u[:n] = h.u_hist[-n:]
+        self._hist_v[:n] = h.v_hist[-n:]
+        self._hist_n = n
+        self._hist_i = n % HISTORY_SAMPLES
+
     # -- the shared skeleton -------------------------------------------------------------------
 
-    def _step(self, y: FloatArray, r: FloatArray, vel: FloatArray | None) -> FloatArray:
-        if not self._started:
+    def _start(self, y: FloatArray, r: FloatArray) -> None:
+        """First valid sample of the elements still marked fresh: no velocity/derivative kick."""
+        fresh = self._fresh
+        if fresh.all():
             self._y_prev[...] = y
             self._r_prev[...] = r
-            self._e_prev[...] = r - y
-            self._started = True
-        v = self._av * self._v + self._bv * (y - self._y_prev) if vel is None else vel
-        e = r - y
+            np.subtract(r, y, out=self._e_prev)
+        else:
+            np.copyto(self._y_prev, y, where=fresh)
+            np.copyto(self._r_prev, r, where=fresh)
+            np.copyto(self._e_prev, r - y, where=fresh)
+        fresh[...] = False
+        self._started = True
+
+    def _step(self, y: FloatArray, r: FloatArray, vel: FloatArray | None) -> FloatArray:
+        # The hot path. Every line computes what the docstring's difference equations say, in
+        # the same floating-point operation order as the plain expressions in the comments, but
+        # in place (states and scratch arrays) to avoid temporaries. Returns the state `_u`.
+        if not self._started:
+            self._start(y, r)
+        t1, t2 = self._t1, self._t2
+        # v = a_v v + b_v (y - y_prev)   (in place in the state; the old v is not used again)
+        v = self._v
+        if vel is None:
+            np.subtract(y, self._y_prev, out=t1)
+            t1 *= self._bv
+            v *= self._av
+            v += t1
+        else:
+            v[...] = vel
+        e = np.subtract(r, y, out=self._e)
         # Integral term with anti-windup; _sat is the sign of last sample's saturation.
-        if self._aw == 'back_calculation':
-            self._integ += self._ki_dt * e + self._kt_dt * (self._u - self._u_unsat)
-        elif self._aw == 'conditional_integration':
-            self._integ += self._ki_dt * e * (self._sat * e <= 0.0)
-        else:
-            self._integ += self._ki_dt * e
+        integ = self._integ
+        aw = self._aw
+        np.multiply(e, self._ki_dt, out=t1)
+        if aw == 'back_calculation':
+            # integ += ki_dt e + kt_dt (u - u_unsat)
+            np.subtract(self._u, self._u_unsat, out=t2)
+            t2 *= self._kt_dt
+            t1 += t2
+        elif aw == 'conditional_integration':
+            # integ += ki_dt e (sat e <= 0)
+            np.multiply(self._sat, e, out=t2)
+            t1 *= t2 <= 0.0
+        integ += t1
         if self._iclamp < math.inf:
-            np.clip(self._integ, -self._iclamp, self._iclamp, out=self._integ)
+            np.minimum(integ, self._iclamp, out=integ)
+            np.maximum(integ, -self._iclamp, out=integ)
         if self._d_on_velocity:
-            d_term = -self._kd * v
+            d_term = np.multiply(v, -self._kd, out=t1)
         else:
-            self._dstate[...] = self._ad * self._dstate + self._bd * (e - self._e_prev)
-            d_term = self._kd * self._dstate
-        mu = self._kp * e + self._integ + d_term
+            # dstate = a_d dstate + b_d (e - e_prev);  D = kd dstate
+            ds = self._dstate
+            np.subtract(e, self._e_prev, out=t1)
+            t1 *= self._bd
+            ds *= self._ad
+            ds += t1
+            d_term = np.multiply(ds, self._kd, out=t1)
+        # mu = kp e + integ + D   (written into the state; the old mu is not used again)
+        mu = np.multiply(e, self._kp, out=self._mu)
+        mu += integ
+        mu += d_term
         if self._oclamp < math.inf:
-            mu = np.clip(mu, -self._oclamp, self._oclamp)
+            np.minimum(mu, self._oclamp, out=mu)
+            np.maximum(mu, -self._oclamp, out=mu)
         c = self._compensate(y, mu, v)
-        u_unsat = mu - self._alpha * v + c
-        lim = self._lim
-        u = np.clip(u_unsat, -lim, lim)
-        if not math.isfinite(float(np.abs(u_unsat).max())):
-            # Unreachable with validated inputs; a last line so that nothing non-finite leaves.
+        # u_unsat = mu - alpha v + c   (the old u_unsat was used by the back-calculation above)
+        u_unsat = self._u_unsat
+        np.multiply(v, self._alpha, out=t2)
+        np.subtract(mu, t2, out=u_unsat)
+        u_unsat += c
+        if not math.isfinite(_sum_reduce(u_unsat, None)):
+            # Unreachable with validated inputs (the sum of finite commands overflows only
+            # beyond 1e308 V); a last line so that nothing non-finite leaves.
             return self._hold_all()
-        self._sat[...] = (u_unsat > lim).astype(float) - (u_unsat < -lim)
+        lim = self._lim
+        u = self._u
+        np.minimum(u_unsat, lim, out=u)
+        np.maximum(u, -lim, out=u)
+        # sat = +1 / -1 / 0: above / below / within the limit (u_unsat - u is 0 only inside)
+        sat = self._sat
+        np.subtract(u_unsat, u, out=sat)
+        np.sign(sat, out=sat)
+        self.stats.saturated_samples += int(np.count_nonzero(sat))
         self._after_command(u, v)
         self._y_prev[...] = y
         self._r_prev[...] = r
         self._e_prev[...] = e
-        self._v[...] = v
-        self._u[...] = u
-        self._u_unsat[...] = u_unsat
         self._c[...] = c
-        self._mu[...] = mu
+        i = self._hist_i
+        hy, hu, hv = self._hist_rows[i]
+        hy[...] = y
+        hu[...] = u
+        hv[...] = v
+        self._hist_i = i + 1 if i + 1 < HISTORY_SAMPLES else 0
+        if self._hist_n < HISTORY_SAMPLES:
+            self._hist_n += 1
         return u
 
     def _all_states(self) -> list[FloatArray]:
@@ -321,32 +480,45 @@ class ControlLaw(abc.ABC):
             self._c,
             self._mu,
             self._sat,
+            self._fresh,
             *self._addon_states(),
         ]
 
     def _step_guarded(self, y: FloatArray, r: FloatArray, vel: FloatArray | None) -> FloatArray:
         lim = self._ylim
-        bad = ~(np.abs(y) <= lim) | ~(np.abs(r) <= lim)
+        bad = ~(np.abs(y) <= lim)
+        if r is not self._r_zero:
+            bad |= ~(np.abs(r) <= lim)
         if vel is not None:
-            bad |= ~np.isfinite(vel)
-        self.stats.rejected_inputs += int(bad.sum())
-        self.stats.held_outputs += int(bad.sum())
-        if not self._started and bad.all():
+            bad |= ~(np.abs(vel) <= self._vlim)
+        n_bad = int(bad.sum())
+        self.stats.rejected_inputs += n_bad
+        self.stats.held_outputs += n_bad
+        if n_bad == bad.size:
             return self._u.copy()
         states = self._all_states()
         snapshot = [s.copy() for s in states]
         held = self._u.copy()
-        start = self._y_prev if self._started else np.where(bad, 0.0, y)
-        y_ok = np.where(bad, start, y)
-        r_ok = np.where(bad, self._r_prev if self._started else 0.0, r)
+        saturated = self.stats.saturated_samples
+        y_ok = np.where(bad, self._y_prev, y)
+        r_ok = np.where(bad, self._r_prev, r)
         v_ok = None if vel is None else np.where(bad, self._v, vel)
         u = self._step(y_ok, r_ok, v_ok)
-        # Rejected elements: state as before, output held. States with a leading axis
-        # (filter banks, delay lines) broadcast the element mask over it.
+        good = ~bad
+        self.stats.saturated_samples = saturated + int(np.count_nonzero(good & (self._sat != 0)))
+        # Rejected elements: state as before (a fresh element stays fresh), output held. States
+        # with a leading axis (filter banks, delay lines): copyto broadcasts the element mask.
         for s, old in zip(states, snapshot, strict=True):
-            np.copyto(s, old, where=np.broadcast_to(bad, s.shape))
+            np.copyto(s, old, where=bad)
+        self._started = not self._fresh.any()
         u = np.where(bad, held, u)
         self._u[...] = u
+        if self._hist_n:
+            # The history row of this sample: a rejected element repeats its held values.
+            hy, hu, hv = self._hist_rows[self._hist_i - 1]
+            np.copyto(hy, self._y_prev, where=bad)
+            np.copyto(hu, self._u, where=bad)
+            np.copyto(hv, self._v, where=bad)
         return u
 
     def _hold_all(self) -> FloatArray:
@@ -363,11 +535,13 @@ class ControlLaw(abc.ABC):
         probe = type(self)(loop=self.loop, config=self.config, shape=(1,))
         probe._lim = math.inf
         probe._ylim = math.inf
+        probe._vlim = math.inf
         probe._iclamp = math.inf
         probe._oclamp = math.inf
         probe._kt_dt = 0.0
         probe._aw = 'none'
         probe._started = True
+        probe._fresh[...] = False
         probe._disable_nonlinear()
         return probe
 

@@ -69,16 +69,25 @@ class SosFilter:
         self.sos = sos
         self._coef = [tuple(float(c) for c in row) for row in sos]
         self.state = np.zeros((len(sos), 2, *shape))
+        # Views of the two state rows of each section (the state array is only ever mutated in
+        # place, so they stay valid), and a scratch array.
+        self._rows = [(self.state[i, 0], self.state[i, 1]) for i in range(len(sos))]
+        self._tmp = np.zeros(shape)
 
     def step(self, x: FloatArray) -> FloatArray:
-        """Filter one sample (per element) and advance the state."""
-        st = self.state
+        """Filter one sample (per element) and advance the state; returns a new array."""
+        tmp = self._tmp
         y = x
-        for i, (b0, b1, b2, _a0, a1, a2) in enumerate(self._coef):
-            s = st[i]
-            out = b0 * y + s[0]
-            s[0] = b1 * y - a1 * out + s[1]
-            s[1] = b2 * y - a2 * out
+        for (b0, b1, b2, _a0, a1, a2), (s0, s1) in zip(self._coef, self._rows, strict=True):
+            out = y * b0  # out = b0 y + s0
+            out += s0
+            np.multiply(out, a1, out=tmp)  # s0 = b1 y - a1 out + s1
+            np.multiply(y, b1, out=s0)
+            s0 -= tmp
+            s0 += s1
+            np.multiply(out, a2, out=tmp)  # s1 = b2 y - a2 out
+            np.multiply(y, b2, out=s1)
+            s1 -= tmp
             y = out
         return y
 

@@ -9,6 +9,7 @@ ROS parameter descriptors (see `params.py`). Validation messages name the parame
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Literal
 
@@ -22,7 +23,15 @@ DerivativeSource = Literal['error', 'velocity']
 VelocitySource = Literal['difference', 'measured']
 
 
+def require_number(name: str, value: object) -> None:
+    """Raise ConfigError naming the parameter unless `value` is a real number (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        msg = f'{name} must be a number, got {value!r}'
+        raise ConfigError(msg)
+
+
 def _finite(name: str, value: float) -> None:
+    require_number(name, value)
     if not math.isfinite(value):
         msg = f'{name} must be finite, got {value}'
         raise ConfigError(msg)
@@ -118,6 +127,8 @@ class PidConfig:
         if self.d_source not in ('error', 'velocity'):
             msg = f"pid.d_source must be 'error' or 'velocity', got {self.d_source!r}"
             raise ConfigError(msg)
+        require_number('pid.i_clamp', self.i_clamp)
+        require_number('pid.output_clamp', self.output_clamp)
         if not self.i_clamp >= 0 or math.isnan(self.i_clamp):
             msg = f'pid.i_clamp must be >= 0, got {self.i_clamp}'
             raise ConfigError(msg)

@@ -8,10 +8,15 @@ everything is SI (rad); `unit_rad` converts the model's output unit.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from fsm_control.errors import ConfigError
 from fsm_control.params import param
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -34,6 +39,18 @@ class NominalModel:
     )
 
     def __post_init__(self) -> None:
+        for name in ('num', 'den'):
+            values = getattr(self, name)
+            try:
+                ok = all(_is_number(v) for v in values)
+            except TypeError:
+                ok = False
+            if not ok:
+                msg = f'model.{name} must be a sequence of numbers, got {values!r}'
+                raise ConfigError(msg)
+        if not _is_number(self.unit_rad):
+            msg = f'model.unit_rad must be a number, got {self.unit_rad!r}'
+            raise ConfigError(msg)
         num, den = tuple(float(v) for v in self.num), tuple(float(v) for v in self.den)
         object.__setattr__(self, 'num', num)
         object.__setattr__(self, 'den', den)

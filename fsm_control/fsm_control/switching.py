@@ -87,6 +87,11 @@ class ControllerConfig:
                 continue
             head, _, rest = key.partition('.')
             if head in loop_names:
+                current = getattr(self.loop, head)
+                grouped = not rest and dataclasses.is_dataclass(current)
+                if grouped and not isinstance(value, type(current)):
+                    msg = f'{key!r} is a group of parameters: set {key}.<name>'
+                    raise ConfigError(msg)
                 loop_updates[key] = value
             elif head in self.sections and rest:
                 section_updates.setdefault(head, {})[rest] = value
@@ -98,7 +103,9 @@ class ControllerConfig:
             sections = dict(self.sections)
             for head, sub in section_updates.items():
                 sections[head] = replace_dotted(sections[head], sub)
-        except (TypeError, KeyError) as exc:
+        except ConfigError:
+            raise
+        except (TypeError, KeyError, ValueError, AttributeError) as exc:
             raise ConfigError(str(exc).strip('"')) from exc
         return ControllerConfig(mode=mode, loop=loop, sections=sections)
 

@@ -18,13 +18,14 @@ one-step overshoot a plain Euler update would make, so dhat stays in [d_m, d_M] 
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
 from fsm_control.base import ControlLaw, FloatArray, Handover
-from fsm_control.config import LoopConfig
+from fsm_control.config import LoopConfig, require_number
 from fsm_control.errors import ConfigError
 from fsm_control.params import param
 from fsm_control.registry import register
@@ -56,6 +57,7 @@ class ArcConfig:
     def __post_init__(self) -> None:
         for name in ('k', 'gamma', 'd_min', 'd_max'):
             value = getattr(self, name)
+            require_number(f'arc.{name}', value)
             if not math.isfinite(value):
                 msg = f'arc.{name} must be finite, got {value}'
                 raise ConfigError(msg)
@@ -101,6 +103,7 @@ class ArcLaw(ControlLaw):
     def _setup(self) -> None:
         jn, bn, cn = arc_model(self.loop, self.config)
         self._lam = bn / jn
+        self._cn = cn
         self._cz = self.dt * cn / jn
         self._cmu = self.dt / jn
         self._k = self.config.k
@@ -110,6 +113,8 @@ class ArcLaw(ControlLaw):
         self._z = np.zeros(self.shape)
         self._dhat = np.zeros(self.shape)
         self._p = np.zeros(self.shape)
+        self._t1 = np.zeros(self.shape)
+        self._t2 = np.zeros(self.shape)
 
     def _addon_states(self) -> list[FloatArray]:
         return [self._z, self._dhat]
@@ -129,20 +134,44 @@ class ArcLaw(ControlLaw):
         return self._p
 
     def _compensate(self, y: FloatArray, mu: FloatArray, v: FloatArray) -> FloatArray:
-        z = self._z
-        z += self._cz * y - self._cmu * mu
-        p = v + self._lam * y + z
-        c = -self._dhat - self._k * p
-        np.clip(self._dhat + self._g_dt * p, self._dmin, self._dmax, out=self._dhat)
+        t1, t2 = self._t1, self._t2
+        z = self._z  # z += cz y - cmu mu
+        np.multiply(y, self._cz, out=t1)
+        np.multiply(mu, self._cmu, out=t2)
+        t1 -= t2
+        z += t1
+        p = y * self._lam  # p = v + lambda y + z
+        p += v
+        p += z
+        c = np.negative(self._dhat)  # c = -dhat - K p
+        np.multiply(p, self._k, out=t1)
+        c -= t1
+        dhat = self._dhat  # dhat = clip(dhat + Gamma dt p, d_m, d_M)
+        np.multiply(p, self._g_dt, out=t1)
+        dhat += t1
+        np.maximum(dhat, self._dmin, out=dhat)
+        np.minimum(dhat, self._dmax, out=dhat)
         self._p = p
         return c
 
     def _init_addon(self, h: Handover) -> FloatArray:
-        self._dhat[...] = np.clip(-h.c, self._dmin, self._dmax)
+        # Start at ARC's equilibrium: there the PID holds the static force mu = Cn y of the
+        # nominal model (z' = (Cn y - mu)/Jn = 0) and dhat the disturbance. The previous law
+        # applied integ + c beyond the fast PID terms, so dhat = Cn y - integ - c; `accept`
+        # then leaves Cn y in the integrator (0 at rest at the origin). Starting from -c alone
+        # would leave the integrator's share of the disturbance in mu, and z would ramp it
+        # into K p: a transient of the size of the disturbance.
+        target = self._cn * h.y_prev - h.integ - h.c
+        self._dhat[...] = np.clip(target, self._dmin, self._dmax)
         # p = 0 at the hand-over sample: start on the "sliding surface".
         self._z[...] = -(h.v + self._lam * h.y_prev)
         self._p[...] = 0.0
         return -self._dhat.copy()
+
+    def _addon_key(self) -> Hashable:
+        # z and dhat depend on the sample time, the model (Jn, Bn, Cn) and arc.* only.
+        loop = self.loop
+        return (type(self), loop.dt, loop.model, loop.feedback.alpha, self.config)
 
     def _disable_nonlinear(self) -> None:
         self._dmin, self._dmax = -math.inf, math.inf

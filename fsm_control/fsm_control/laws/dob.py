@@ -15,6 +15,7 @@ filters see the same instants.
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -23,7 +24,7 @@ from scipy import signal
 
 from fsm_control.base import ControlLaw, FloatArray, Handover
 from fsm_control.blocks import SosFilter, tustin_sos
-from fsm_control.config import LoopConfig
+from fsm_control.config import LoopConfig, require_number
 from fsm_control.errors import ConfigError
 from fsm_control.params import param
 from fsm_control.registry import register
@@ -49,6 +50,8 @@ class DobConfig:
     )
 
     def __post_init__(self) -> None:
+        for name in ('q_cutoff_hz', 'q_order', 'latency_samples'):
+            require_number(f'dob.{name}', getattr(self, name))
         if not (math.isfinite(self.q_cutoff_hz) and self.q_cutoff_hz > 0):
             msg = f'dob.q_cutoff_hz must be > 0, got {self.q_cutoff_hz}'
             raise ConfigError(msg)
@@ -110,6 +113,12 @@ class DobLaw(ControlLaw):
         self._lat = int(self.config.latency_samples)
         self._vbuf = np.zeros((self._lat + 1, *self.shape))
         self._dhat = np.zeros(self.shape)
+        # Row views of the delay line (mutated in place only), newest first, and a scratch.
+        buf = self._vbuf
+        self._shift = [(buf[j], buf[j - 1]) for j in range(self._lat, 0, -1)]
+        self._newest = buf[0]
+        self._taps = (buf[self._lat - 1], buf[self._lat]) if self._lat > 0 else None
+        self._tmp = np.zeros(self.shape)
 
     def _addon_states(self) -> list[FloatArray]:
         return [self._f1.state, self._f2.state, self._vbuf, self._dhat]
@@ -119,26 +128,40 @@ class DobLaw(ControlLaw):
         return self._dhat
 
     def _delayed_input(self) -> FloatArray:
-        lat, buf = self._lat, self._vbuf
-        if lat == 0:
-            out: FloatArray = buf[0].copy()  # a half-sample advance is not causal
+        if self._taps is None:
+            out: FloatArray = self._newest.copy()  # a half-sample advance is not causal
             return out
-        mean: FloatArray = 0.5 * (buf[lat - 1] + buf[lat])
+        a, b = self._taps
+        mean: FloatArray = np.add(a, b, out=self._tmp)  # 0.5 (buf[L-1] + buf[L])
+        mean *= 0.5
         return mean
 
     def _compensate(self, y: FloatArray, mu: FloatArray, v: FloatArray) -> FloatArray:
-        dhat = self._f1.step(y) - self._f2.step(self._delayed_input())
-        self._dhat[...] = dhat
-        return -dhat
+        o1 = self._f1.step(y)
+        o2 = self._f2.step(self._delayed_input())
+        dhat = np.subtract(o1, o2, out=self._dhat)
+        c: FloatArray = np.negative(dhat, out=o1)  # c = -dhat (o1 is a fresh array)
+        return c
 
     def _after_command(self, u: FloatArray, v: FloatArray) -> None:
-        buf = self._vbuf
-        if len(buf) > 1:
-            buf[1:] = buf[:-1].copy()
-        buf[0] = u + self._alpha * v
+        for dst, src in self._shift:  # oldest first: buf[j] = buf[j - 1]
+            dst[...] = src
+        newest = self._newest  # buf[0] = u + alpha v
+        np.multiply(v, self._alpha, out=newest)
+        newest += u
+
+    def _addon_key(self) -> Hashable:
+        # The observer depends on the sample time, the nominal model, alpha and dob.* only:
+        # a change of any other parameter (PID gains, another law's section) keeps it running.
+        loop = self.loop
+        return (type(self), loop.dt, loop.model, loop.feedback.alpha, self.config)
 
     def _init_addon(self, h: Handover) -> FloatArray:
-        # Start at the steady state that reproduces the previous compensation exactly.
+        if h.y_hist is not None and h.u_hist is not None and h.v_hist is not None:
+            n = len(h.y_hist)
+            if n > 0 and h.y_hist.shape[1:] == self.shape:
+                return self._warm_up(h.y_hist, h.u_hist, h.v_hist)
+        # No history: start at the steady state that reproduces the previous compensation.
         target = -h.c
         out1 = self._f1.set_steady(h.y_prev)
         w = out1 - target
@@ -146,3 +169,29 @@ class DobLaw(ControlLaw):
         self._vbuf[...] = w
         self._dhat[...] = target
         return h.c.copy()
+
+    def _warm_up(self, ys: FloatArray, us: FloatArray, vs: FloatArray) -> FloatArray:
+        """Run the observer over the recorded history, as if it had been running all along.
+
+        Before the history the signals are taken as constant (filters at their steady state).
+        The observer only filters measured signals, so which law drove the loop does not
+        matter; its estimate generally differs from the old law's compensation, and `accept`
+        moves the difference into the integrator. scipy's `sosfilt` runs the same transposed
+        direct form II recursion as `SosFilter.step`, with the same state layout.
+        """
+        lat = self._lat
+        applied = us + self._alpha * vs  # what drove the compensated plant, per sample
+        # pad[j + lat + 1] = applied_j; before the history: the oldest value
+        pad = np.concatenate([np.repeat(applied[:1], lat + 1, axis=0), applied])
+        n = len(ys)
+        x2 = pad[:n] if lat == 0 else 0.5 * (pad[1 : n + 1] + pad[:n])
+        self._f1.set_steady(ys[0])
+        self._f2.set_steady(x2[0])
+        o1, zf1 = signal.sosfilt(self._f1.sos, ys, axis=0, zi=self._f1.state)
+        o2, zf2 = signal.sosfilt(self._f2.sos, x2, axis=0, zi=self._f2.state)
+        self._f1.state[...] = zf1
+        self._f2.state[...] = zf2
+        self._vbuf[...] = pad[n : n + lat + 1][::-1]  # buf[i] = applied_{n-1-i}
+        self._dhat[...] = o1[-1] - o2[-1]
+        c: FloatArray = -self._dhat
+        return c
