@@ -368,9 +368,13 @@ class ControlLaw(abc.ABC):
 
     # -- the shared skeleton -------------------------------------------------------------------
 
+    def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:  # noqa: B027
+        """First valid sample of the elements in `fresh`: start the add-on at rest at `y`."""
+
     def _start(self, y: FloatArray, r: FloatArray) -> None:
         """First valid sample of the elements still marked fresh: no velocity/derivative kick."""
         fresh = self._fresh
+        self._start_addon(y, fresh)
         if fresh.all():
             self._y_prev[...] = y
             self._r_prev[...] = r

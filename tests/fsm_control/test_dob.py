@@ -100,6 +100,8 @@ def independent_observer(
     """dhat = Q Gpn^-1 y - Q v_applied from scratch (Tustin prewarped at the Q cutoff).
 
     v_applied = u + alpha v, delayed by L + 1/2 samples: the mean of samples k-L and k-L-1.
+    The observer starts at rest at the first measurement: both filters at their steady state,
+    the applied input before the start equal to the value that makes dhat = 0.
     """
     m, alpha = LOOP.model, LOOP.feedback.alpha
     k = m.num[0] * m.unit_rad
@@ -111,10 +113,13 @@ def independent_observer(
     b2, a2 = signal.bilinear(q_num, q_den, fs=fs)
     applied = u + alpha * v
     lat = config.latency_samples
-    pad = np.concatenate([np.zeros(lat + 1), applied])  # pad[j + lat + 1] = applied_j
+    w0 = y[0] * np.sum(b1) / np.sum(a1)  # the F1 steady-state output for y0: dhat = 0
+    pad = np.concatenate([np.full(lat + 1, w0), applied])  # pad[j + lat + 1] = applied_j
     n = len(y)
     delayed = pad[:n] if lat == 0 else 0.5 * (pad[1 : n + 1] + pad[:n])
-    return signal.lfilter(b1, a1, y) - signal.lfilter(b2, a2, delayed)
+    o1, _ = signal.lfilter(b1, a1, y, zi=signal.lfilter_zi(b1, a1) * y[0])
+    o2, _ = signal.lfilter(b2, a2, delayed, zi=signal.lfilter_zi(b2, a2) * w0)
+    return o1 - o2
 
 
 def test_observer_matches_an_independent_implementation(mirror_cls, sim) -> None:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fsm_control.base import ControlLaw, FloatArray, Handover
 from fsm_control.config import LoopConfig, require_number
@@ -153,6 +154,11 @@ class ArcLaw(ControlLaw):
         np.minimum(dhat, self._dmax, out=dhat)
         self._p = p
         return c
+
+    def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:
+        # Start on the sliding surface (p = 0 with zero velocity), so a mirror that starts
+        # away from zero gets no K * lambda * y kick at the first sample.
+        np.copyto(self._z, -self._lam * y, where=fresh)
 
     def _init_addon(self, h: Handover) -> FloatArray:
         # Start at ARC's equilibrium: there the PID holds the static force mu = Cn y of the

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import signal
 
 from fsm_control.base import ControlLaw, FloatArray, Handover
@@ -149,6 +150,18 @@ class DobLaw(ControlLaw):
         newest = self._newest  # buf[0] = u + alpha v
         np.multiply(v, self._alpha, out=newest)
         newest += u
+
+    def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:
+        # A mirror that starts away from zero must not look like a disturbance step: the
+        # filters start at their steady state for the first measurement, with dhat = 0.
+        states = [s.copy() for s in self._addon_states()]
+        w = self._f1.set_steady(y)
+        self._f2.set_steady(w)
+        self._vbuf[...] = w
+        self._dhat[...] = 0.0
+        if not fresh.all():
+            for s, old in zip(self._addon_states(), states, strict=True):
+                np.copyto(s, old, where=~np.broadcast_to(fresh, s.shape))
 
     def _addon_key(self) -> Hashable:
         # The observer depends on the sample time, the nominal model, alpha and dob.* only:
