@@ -368,7 +368,7 @@ class ControlLaw(abc.ABC):
 
     # -- the shared skeleton -------------------------------------------------------------------
 
-    def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:  # noqa: B027
+    def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:
         """First valid sample of the elements in `fresh`: start the add-on at rest at `y`."""
 
     def _start(self, y: FloatArray, r: FloatArray) -> None:

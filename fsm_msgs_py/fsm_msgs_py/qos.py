@@ -20,9 +20,11 @@ from rclpy.qos import (
 
 from fsm_msgs_py.topics import TopicSpec
 
-#: History depth of per-sample streams: 0.2 s at 5 kHz, enough to ride out a scheduling hiccup
-#: of a subscriber without loss while the publisher never blocks.
-STREAM_DEPTH: Final = 1000
+#: History depth of per-sample streams: 2 s at 5 kHz. A reliable KEEP_LAST writer drops what
+#: a slow reader has not acknowledged once the history wraps, so the depth is what lets a
+#: recorder or monitor ride out a scheduling stall of that length without losing a sample,
+#: while the publisher never blocks (the lock-step loop is paced by the controller alone).
+STREAM_DEPTH: Final = 10000
 
 STREAM_PUB: Final = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

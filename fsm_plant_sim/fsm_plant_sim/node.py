@@ -166,6 +166,7 @@ class PlantNode(Node):
         self.latest_cmd = np.zeros((1, 2))
         self.pending_cmd: np.ndarray | None = None
         self.started = False
+        self.ready_since: float | None = None
         self.last_progress = time.monotonic()
         self.resends = 0
         self.stale_commands = 0
@@ -232,7 +233,18 @@ class PlantNode(Node):
         return not (self.use_accel and self.count_publishers(topics.BASE_ACCEL.name) < 1)
 
     def _try_start(self) -> None:
-        if self.started or not self._ready():
+        if self.started:
+            return
+        if not self._ready():
+            self.ready_since = None
+            return
+        # Discovery is two-sided: the writer can see a reader a moment before the reader has
+        # matched the writer. Waiting until the graph has looked complete for a little while
+        # keeps the first samples from being sent into that gap.
+        now = time.monotonic()
+        if self.ready_since is None:
+            self.ready_since = now
+        if now - self.ready_since < 0.25:
             return
         self.started = True
         self.start_timer.cancel()

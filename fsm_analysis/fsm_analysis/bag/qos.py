@@ -298,7 +298,7 @@ def qos_from_rclpy(profile: Any) -> QosProfile:
 
 
 #: History depth of the contract's per-sample streams (mirrors `fsm_msgs_py.qos.STREAM_DEPTH`).
-_STREAM_DEPTH: Final = 1000
+_STREAM_DEPTH: Final = 10000
 
 _CONTRACT: Final[dict[str, QosProfile]] = {
     'stream': QosProfile(depth=_STREAM_DEPTH),
