@@ -49,7 +49,7 @@ class Plan:
 
 
 FULL = Plan(segment_s=3.0, settle_s=0.5)
-QUICK = Plan(segment_s=0.6, settle_s=0.15)
+QUICK = Plan(segment_s=0.5, settle_s=0.15)
 
 
 class Conductor:
@@ -134,7 +134,8 @@ def run_graph(
     scenario = load_scenario('paper-vibration')
     per_node = node_params(scenario, mode='pid')
     rate = float(per_node['plant_sim']['rate_hz'])
-    per_node['plant_sim'].update({'duration_s': 0.0, 'wait_for_subscribers': 2})
+    # controller, recorder and this process's conductor all see sample 0
+    per_node['plant_sim'].update({'duration_s': 0.0, 'wait_for_subscribers': 3})
     per_node['vibration']['enabled'] = False
     per_node['controller']['state_every'] = 1
     per_node['analysis']['output'] = str(out / 'bag')
@@ -172,6 +173,8 @@ def run_graph(
                 raise RuntimeError(msg)
             time.sleep(0.02)
         t_start = time.monotonic()
+        tty = hasattr(stream, 'isatty') and stream.isatty()
+        next_line = 0.0
         for i, (condition, mode) in enumerate(plan.segments):
             if i > 0:
                 prev_cond = plan.segments[i - 1][0]
@@ -192,15 +195,18 @@ def run_graph(
                     raise RuntimeError(msg)
                 k = conductor.current()
                 wall = time.monotonic() - t_start
-                print(
-                    f'\r  {condition:9s} {mode.upper():4s} sim {k / rate:6.2f} s / {len(plan.segments) * plan.segment_s:.1f} s'
-                    f'   {k / max(wall, 1e-9):6.0f} samples/s ',
-                    end='',
-                    file=stream,
-                    flush=True,
+                line = (
+                    f'  {condition:9s} {mode.upper():4s} sim {k / rate:6.2f} s / '
+                    f'{len(plan.segments) * plan.segment_s:.1f} s   {k / max(wall, 1e-9):6.0f} samples/s'
                 )
+                if tty:
+                    print(f'\r{line} ', end='', file=stream, flush=True)
+                elif time.monotonic() >= next_line:  # a log, not a terminal: a line every 2 s
+                    print(line, file=stream, flush=True)
+                    next_line = time.monotonic() + 2.0
                 time.sleep(0.1)
-        print(file=stream)
+        if tty:
+            print(file=stream)
         return {
             'rate_hz': rate,
             'samples': conductor.current(),

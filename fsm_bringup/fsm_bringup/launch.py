@@ -45,6 +45,14 @@ def executable(name: str) -> str:
     return str(here) if here.exists() else name
 
 
+#: The recorder and the vibration source are off the lock-step critical path (the vibration
+#: source keeps a lead of samples published ahead). On two cores they would otherwise compete
+#: with the plant and the controller for the CPU at every sample; a lower priority (raising
+#: niceness needs no privilege) lets the scheduler favour the loop.
+BACKGROUND_NODES = ('analysis', 'vibration')
+BACKGROUND_NICE = int(os.environ.get('FSM_BACKGROUND_NICE', '10'))
+
+
 @dataclass
 class Child:
     """One started node."""
@@ -81,7 +89,15 @@ class Graph:
         argv += list(extra)
         # -O drops the type assertions of the generated message setters (hot path).
         env = {**os.environ, 'PYTHONOPTIMIZE': os.environ.get('PYTHONOPTIMIZE', '1')}
-        proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, env=env)
+        nice = BACKGROUND_NICE if name in BACKGROUND_NODES else 0
+
+        def lower_priority() -> None:  # runs in the child before exec
+            if nice:
+                os.nice(nice)
+
+        proc = subprocess.Popen(
+            argv, stdout=handle, stderr=subprocess.STDOUT, env=env, preexec_fn=lower_priority
+        )
         child = Child(name=name, proc=proc, log=log, handle=handle)
         self.children.append(child)
         return child

@@ -21,7 +21,10 @@ def _fmt(value: Any) -> str:
 
 
 def _table(specs: list[ParamSpec]) -> list[str]:
-    rows = ['| parameter | default | unit | range / choices | runtime | description |', '|---|---|---|---|---|---|']
+    rows = [
+        '| parameter | default | unit | range / choices | runtime | description |',
+        '|---|---|---|---|---|---|',
+    ]
     for s in specs:
         rng = []
         if s.min is not None:
@@ -31,17 +34,20 @@ def _table(specs: list[ParamSpec]) -> list[str]:
         if s.choices:
             rng.append(', '.join(s.choices))
         desc = s.description.replace('|', '/')
-        rows.append(f'| `{s.name}` | {_fmt(s.default)} | {s.unit} | {"; ".join(rng)} | {"read-only" if s.read_only else "yes"} | {desc} |')
+        rows.append(
+            f'| `{s.name}` | {_fmt(s.default)} | {s.unit} | {"; ".join(rng)} | {"read-only" if s.read_only else "yes"} | {desc} |'
+        )
     return rows
 
 
 def render() -> str:
     """The Markdown reference."""
-    from fsm_control import ControllerConfig
     from fsm_control.node import NODE_PARAMS as CTL_NODE
     from fsm_control.node import controller_specs
     from fsm_plant_sim.node import _specs as plant_specs
     from fsm_vibration.node import _specs as vibration_specs
+
+    from fsm_control import ControllerConfig
 
     out = [
         '# Node parameters',

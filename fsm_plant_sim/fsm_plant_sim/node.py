@@ -212,15 +212,16 @@ class PlantNode(Node):
         self.plant._sigma = new.sensor.noise_rms
         return None
 
-    def _publish_sample(self) -> None:
+    def _publish_sample(self, *, resend: bool = False) -> None:
         k = self.plant.k
         stamp = self.stamp_ns(k) if self.lockstep else self.get_clock().now().nanoseconds
         y = self.plant.measured[0]
         self.pub_meas.publish(
             convert.array_to_vector3(y, stamp_ns=stamp, frame_id=MIRROR_FRAME, what='measured')
         )
-        # /clock after the sample: the controller's answer does not wait for it
-        if self.lockstep and k % self.clock_every == 0:
+        # /clock after the sample: the controller's answer does not wait for it. A re-sent
+        # sample always comes with /clock, which tells the vibration source where we wait.
+        if self.lockstep and (resend or k % self.clock_every == 0):
             self.pub_clock.publish(convert.clock_msg(stamp))
         self.current_stamp = stamp
         self.last_progress = time.monotonic()
@@ -323,7 +324,7 @@ class PlantNode(Node):
         ):
             return
         self.resends += 1
-        self._publish_sample()
+        self._publish_sample(resend=True)
 
     # -- real time ----------------------------------------------------------------------------
 

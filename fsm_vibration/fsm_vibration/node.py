@@ -161,6 +161,8 @@ class VibrationNode(Node):
         )
         self.next_index = 0
         self.clock_index = -1
+        self.sent = np.zeros((2 * self.lead + 1, 2))  # what went out, by sample index
+        self.republished = 0
         self.published = 0
         self.exhausted = False
         if self.lockstep:
@@ -219,33 +221,56 @@ class VibrationNode(Node):
         mirror = block if isinstance(block, np.ndarray) else block.mirror
         return np.asarray(mirror, dtype=float)
 
-    def _publish(self, rows: np.ndarray, first_stamp_ns: int, step_ns: float) -> None:
-        scale = self.gain if self.enabled else 0.0
-        for i, a in enumerate(rows):
+    def _publish(
+        self, rows: np.ndarray, first_stamp_ns: int, step_ns: float, *, scale: float | None = None
+    ) -> np.ndarray:
+        """Publish rows (scaled by gain/enabled unless `scale` is given); returns what went out."""
+        if scale is None:
+            scale = self.gain if self.enabled else 0.0
+        out = scale * np.asarray(rows, dtype=float)
+        for i, a in enumerate(out):
             stamp = first_stamp_ns + round(i * step_ns)
-            msg = convert.accel_to_msg(
-                (scale * a[0], scale * a[1], 0.0), None, stamp_ns=stamp, frame_id=BASE_FRAME
-            )
+            msg = convert.accel_to_msg((a[0], a[1], 0.0), None, stamp_ns=stamp, frame_id=BASE_FRAME)
             self.pub.publish(msg)
-        self.published += len(rows)
+        self.published += len(out)
+        return out
 
     # -- lock-step ----------------------------------------------------------------------------
 
     def _on_clock(self, msg: ClockMsg) -> None:
-        self.clock_index = round(convert.time_to_ns(msg.clock) * self.rate * 1e-9)
+        index = round(convert.time_to_ns(msg.clock) * self.rate * 1e-9)
+        if index == self.clock_index and index < self.next_index:
+            # The plant published the same sample again: it is waiting, perhaps for a base
+            # acceleration it never got (a subscriber that matched late). Send what it needs
+            # again from the record of what was published; duplicates are harmless.
+            self._republish(index)
+        self.clock_index = index
         self._top_up()
 
-    def _top_up(self) -> None:
-        if self.exhausted or self.pub.get_subscription_count() < 1:
+    def _republish(self, index: int) -> None:
+        lo = max(index, self.next_index - len(self.sent))
+        if lo >= self.next_index:
             return
-        target = max(self.clock_index, 0) + self.lead
+        rows = np.array([self.sent[k % len(self.sent)] for k in range(lo, self.next_index)])
+        self._publish(rows, round(lo * 1e9 / self.rate), 1e9 / self.rate, scale=1.0)  # as sent
+        self.republished += len(rows)
+
+    def _top_up(self) -> None:
+        # Nothing before the plant's first /clock: a burst sent to an early subscriber (the
+        # recorder) could reach the plant before the plant has matched, and be lost for it.
+        if self.exhausted or self.clock_index < 0 or self.pub.get_subscription_count() < 1:
+            return
+        target = self.clock_index + self.lead
         n = target - self.next_index
         # Top up in bursts of at least half the lead: one wake-up per lead/2 samples instead
         # of one per /clock message keeps this process off the plant's critical path.
         if n <= 0 or (n < self.lead // 2 and self.next_index > 0):
             return
-        rows = self._take(n)
-        self._publish(rows, round(self.next_index * 1e9 / self.rate), 1e9 / self.rate)
+        rows = self._publish(
+            self._take(n), round(self.next_index * 1e9 / self.rate), 1e9 / self.rate
+        )
+        for j, row in enumerate(rows):
+            self.sent[(self.next_index + j) % len(self.sent)] = row
         self.next_index += len(rows)
 
     # -- real time ----------------------------------------------------------------------------
@@ -265,6 +290,7 @@ class VibrationNode(Node):
             'gain': self.gain,
             'published': self.published,
             'next_sample': self.next_index,
+            'republished': self.republished,
             'lead_samples': self.next_index - max(self.clock_index, 0) if self.lockstep else 0,
         }
         if self.exhausted:
