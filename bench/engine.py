@@ -24,11 +24,11 @@ from pathlib import Path
 
 import control
 import numpy as np
+
 from fsm_analysis.engine import simulate, vibration_disturbance
 from fsm_analysis.experiment import run_experiment
 from fsm_analysis.prediction import loop_analysis
 from fsm_analysis.scenario import load_scenario
-
 from fsm_vibration import Coupling
 
 

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from fsm_vibration.profiles import G0
 from numpy.typing import NDArray
 from scipy import linalg
 
@@ -26,6 +25,7 @@ from fsm_analysis.scenario import Scenario
 from fsm_control import DiscreteSS, LoopAnalysis, create
 from fsm_plant_sim import PlantConfig, linear_plant
 from fsm_vibration import VibrationConfig
+from fsm_vibration.profiles import G0
 
 FloatArray = NDArray[np.float64]
 

@@ -17,13 +17,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from fsm_plant_sim.params import plant_config_from_params
-from fsm_vibration.params import vibration_config_from_params
 
 from fsm_analysis.errors import ScenarioError
 from fsm_control import ConfigError, ControllerConfig
 from fsm_plant_sim import PlantConfig, PlantError
+from fsm_plant_sim.params import plant_config_from_params
 from fsm_vibration import VibrationConfig, VibrationError
+from fsm_vibration.params import vibration_config_from_params
 
 Condition = Literal['static', 'vibration']
 

@@ -41,11 +41,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-from fsm_control.laws.excitation import ExciteConfig
-from fsm_control.model import DEFAULT_TARGET_DAMPING
-from fsm_msgs_py.units import AXES
-from fsm_plant_sim.config import SensorConfig, TransferModel
-from fsm_plant_sim.model import linear_plant, true_transfer
 from numpy.typing import NDArray
 from scipy import linalg, optimize, signal
 
@@ -62,7 +57,12 @@ from fsm_control import (
     create,
     nominal_plant,
 )
+from fsm_control.laws.excitation import ExciteConfig
+from fsm_control.model import DEFAULT_TARGET_DAMPING
+from fsm_msgs_py.units import AXES
 from fsm_plant_sim import PlantConfig, PlantError
+from fsm_plant_sim.config import SensorConfig, TransferModel
+from fsm_plant_sim.model import linear_plant, true_transfer
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]

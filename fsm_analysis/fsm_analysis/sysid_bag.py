@@ -20,11 +20,6 @@ import struct
 from pathlib import Path
 
 import numpy as np
-from fsm_control.blocks import lowpass_pole
-from fsm_control.laws.excitation import ExcitationLaw
-from fsm_control.registry import mode_for_id
-from fsm_msgs_py.topics import COMMAND, CONTROLLER_STATE, MEASURED, resolve
-from fsm_msgs_py.units import ACTUATOR_FRAME, AXES, MIRROR_FRAME
 from numpy.typing import NDArray
 
 from fsm_analysis.bag import (
@@ -39,6 +34,11 @@ from fsm_analysis.bag import (
 from fsm_analysis.engine import Trace
 from fsm_analysis.errors import SysIdError
 from fsm_analysis.sysid import SweepRecord
+from fsm_control.blocks import lowpass_pole
+from fsm_control.laws.excitation import ExcitationLaw
+from fsm_control.registry import mode_for_id
+from fsm_msgs_py.topics import COMMAND, CONTROLLER_STATE, MEASURED, resolve
+from fsm_msgs_py.units import ACTUATOR_FRAME, AXES, MIRROR_FRAME
 
 FloatArray = NDArray[np.float64]
 _NS = 1_000_000_000

@@ -57,11 +57,11 @@ class Conductor:
 
     def __init__(self, namespace: str, rate: float) -> None:
         import rclpy
-        from fsm_msgs_py.convert import time_to_ns
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.parameter_client import AsyncParameterClient
 
         from fsm_msgs_py import qos, topics
+        from fsm_msgs_py.convert import time_to_ns
 
         if not rclpy.ok():
             rclpy.init(args=['fsm_demo'])

@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from fsm_analysis import paper
 from fsm_analysis.bag import open_bag, read_accel, read_controller_state
 from fsm_analysis.bag_analysis import BagAnalysis, analyze_bag, result_document, write_outputs
 from fsm_analysis.engine import simulate
@@ -28,8 +30,6 @@ from fsm_analysis.errors import AnalysisError
 from fsm_analysis.metrics import mean_metrics
 from fsm_analysis.report import markdown_tables, ratios, text_tables
 from fsm_analysis.scenario import load_scenario
-
-from fsm_analysis import paper
 
 URAD = 1e6
 

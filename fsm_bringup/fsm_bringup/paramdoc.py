@@ -42,12 +42,11 @@ def _table(specs: list[ParamSpec]) -> list[str]:
 
 def render() -> str:
     """The Markdown reference."""
+    from fsm_control import ControllerConfig
     from fsm_control.node import NODE_PARAMS as CTL_NODE
     from fsm_control.node import controller_specs
     from fsm_plant_sim.node import _specs as plant_specs
     from fsm_vibration.node import _specs as vibration_specs
-
-    from fsm_control import ControllerConfig
 
     out = [
         '# Node parameters',

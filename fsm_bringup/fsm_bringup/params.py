@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from fsm_analysis.scenario import Scenario
 
 NODES = ('plant_sim', 'vibration', 'controller', 'analysis')

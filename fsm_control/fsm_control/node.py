@@ -20,8 +20,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from fsm_msgs_py.errors import ContractError
-from fsm_msgs_py.units import ACTUATOR_FRAME
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -29,6 +27,8 @@ from std_msgs.msg import String
 
 from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
 from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py.errors import ContractError
+from fsm_msgs_py.units import ACTUATOR_FRAME
 
 NODE_PARAMS = (
     runtime.ParamSpec(

@@ -19,14 +19,14 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from fsm_msgs_py.errors import ContractError
-from fsm_msgs_py.units import MIRROR_FRAME
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py.errors import ContractError
+from fsm_msgs_py.units import MIRROR_FRAME
 from fsm_plant_sim import MirrorPlant, PlantConfig, PlantError
 from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
 

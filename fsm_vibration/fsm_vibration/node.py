@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fsm_msgs_py.units import BASE_FRAME
 from geometry_msgs.msg import AccelStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py.units import BASE_FRAME
 from fsm_vibration.errors import VibrationError
 from fsm_vibration.params import VIBRATION_PARAMS, vibration_config_from_params, vibration_params
 from fsm_vibration.replay import Recording, ReplayStream

@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+
 from fsm_analysis.engine import simulate, vibration_disturbance
 from fsm_analysis.metrics import spectrum
 from fsm_analysis.prediction import predict
 from fsm_analysis.scenario import load_scenario
-
 from fsm_vibration import Coupling
 
 

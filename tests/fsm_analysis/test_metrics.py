@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from fsm_analysis.metrics import error_metrics, mean_metrics, periodogram_cumulative, spectrum
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
+from fsm_analysis.metrics import error_metrics, mean_metrics, periodogram_cumulative, spectrum
 
 
 def test_sine_metrics() -> None:

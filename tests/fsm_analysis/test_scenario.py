@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
+from fsm_analysis import paper
 from fsm_analysis.errors import ScenarioError
 from fsm_analysis.prediction import calibrate, predict
 from fsm_analysis.scenario import list_scenarios, load_scenario
-
-from fsm_analysis import paper
 from fsm_control import ControllerConfig
 
 

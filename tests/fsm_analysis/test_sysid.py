@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
 from fsm_analysis.scenario import controller_from_params, load_scenario
 from fsm_analysis.sysid import (
     IdentifiedModel,
@@ -26,12 +27,11 @@ from fsm_analysis.sysid import (
     simulate_sweep,
 )
 from fsm_analysis.sysid_bag import read_sweep_bag, write_sweep_bag
+from fsm_control import LoopAnalysis, LoopConfig, NominalModel, create, nominal_plant
 from fsm_control.laws.excitation import ExciteConfig
 from fsm_control.model import DEFAULT_MODEL
 from fsm_plant_sim.config import Resonance
 from fsm_plant_sim.params import plant_config_from_params
-
-from fsm_control import LoopAnalysis, LoopConfig, NominalModel, create, nominal_plant
 
 SCENARIO = load_scenario('paper-static')  # equation (1), 5 kHz, sensor noise 1.62 urad RMS
 TRUE = (455000.0, 32.5, 77000.0)

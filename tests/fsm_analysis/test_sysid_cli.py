@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
 from fsm_analysis.bag import BagWriter, contract_qos
 from fsm_analysis.cli.sysid import main
 from fsm_analysis.engine import simulate

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from fsm_analysis.sysid import identify
 from fsm_analysis.sysid_bag import read_sweep_bag
 

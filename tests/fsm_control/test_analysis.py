@@ -22,9 +22,9 @@ import math
 import control as ct
 import numpy as np
 import pytest
-from fsm_control.analysis import nominal_plant
 
 from fsm_control import LoopAnalysis, LoopConfig, VelocityConfig, create
+from fsm_control.analysis import nominal_plant
 
 BASE = LoopConfig()
 LOOPS = {

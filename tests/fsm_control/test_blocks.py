@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy import signal
+
 from fsm_control.blocks import SosFilter, lowpass_pole, sos_dc_gain, tustin_sos
 from fsm_control.errors import ConfigError
-from scipy import signal
 
 DT = 2e-4
 

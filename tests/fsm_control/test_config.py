@@ -9,9 +9,6 @@ import re
 
 import numpy as np
 import pytest
-from fsm_control.laws.arc import ArcConfig
-from fsm_control.laws.dob import DobConfig
-from fsm_control.params import param_info
 
 from fsm_control import (
     ConfigError,
@@ -25,6 +22,9 @@ from fsm_control import (
     VelocityConfig,
     modes,
 )
+from fsm_control.laws.arc import ArcConfig
+from fsm_control.laws.dob import DobConfig
+from fsm_control.params import param_info
 
 
 def raises(message: str) -> pytest.RaisesContext[ConfigError]:

@@ -14,11 +14,11 @@ import math
 
 import numpy as np
 import pytest
-from fsm_control.analysis import nominal_plant
-from fsm_control.laws.dob import DobConfig, q_filter
 from scipy import signal
 
 from fsm_control import ControllerConfig, LoopAnalysis, LoopConfig, ModeSwitcher, create
+from fsm_control.analysis import nominal_plant
+from fsm_control.laws.dob import DobConfig, q_filter
 
 LOOP = LoopConfig()
 DT = LOOP.dt

@@ -7,16 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from fsm_analysis.engine import simulate
-from fsm_control.laws.excitation import (
-    ExcitationLaw,
-    ExciteConfig,
-    excitation_signal,
-    excitation_table,
-)
-from fsm_control.model import DEFAULT_MODEL
-from fsm_plant_sim.config import SensorConfig
 
+from fsm_analysis.engine import simulate
 from fsm_control import (
     ConfigError,
     ControllerConfig,
@@ -28,7 +20,15 @@ from fsm_control import (
     modes,
     nominal_plant,
 )
+from fsm_control.laws.excitation import (
+    ExcitationLaw,
+    ExciteConfig,
+    excitation_signal,
+    excitation_table,
+)
+from fsm_control.model import DEFAULT_MODEL
 from fsm_plant_sim import PlantConfig
+from fsm_plant_sim.config import SensorConfig
 
 DT = LoopConfig().dt
 

@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 import pytest
-from fsm_control.base import MEASUREMENT_LIMIT, VELOCITY_LIMIT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fsm_control import ControlError, LoopConfig, VelocityConfig, create, modes
+from fsm_control.base import MEASUREMENT_LIMIT, VELOCITY_LIMIT
 
 LOOP = LoopConfig()
 MEASURED_V = dataclasses.replace(LOOP, velocity=VelocityConfig(source='measured'))

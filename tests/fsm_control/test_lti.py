@@ -7,13 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from scipy import signal
+
+from fsm_control import DiscreteSS, LoopConfig, VelocityConfig, create, linearize, modes
 from fsm_control.errors import ControlError
 from fsm_control.laws.arc import ArcConfig
 from fsm_control.laws.dob import DobConfig
 from fsm_control.lti import margins
-from scipy import signal
-
-from fsm_control import DiscreteSS, LoopConfig, VelocityConfig, create, linearize, modes
 
 BASE = LoopConfig()
 

@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from fsm_control.analysis import nominal_plant
-from fsm_control.model import DEFAULT_ALPHA, DEFAULT_TARGET_DAMPING
 
 from fsm_control import (
     ConfigError,
@@ -20,6 +18,8 @@ from fsm_control import (
     alpha_for_damping,
     create,
 )
+from fsm_control.analysis import nominal_plant
+from fsm_control.model import DEFAULT_ALPHA, DEFAULT_TARGET_DAMPING
 
 MODEL = NominalModel()
 

@@ -12,10 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from fsm_control.analysis import nominal_plant
-from fsm_control.base import FloatArray
-from fsm_control.params import param
-from fsm_control.registry import mode_for_id, register
 
 from fsm_control import (
     ConfigError,
@@ -31,6 +27,10 @@ from fsm_control import (
     modes,
     registry,
 )
+from fsm_control.analysis import nominal_plant
+from fsm_control.base import FloatArray
+from fsm_control.params import param
+from fsm_control.registry import mode_for_id, register
 
 
 def test_the_paper_modes_are_registered_in_id_order() -> None:

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 import pytest
+
+from fsm_control import LoopAnalysis, LoopConfig, PidConfig, create
 from fsm_control.analysis import nominal_plant
 from fsm_control.laws.arc import ArcConfig, arc_model
 from fsm_control.laws.dob import DobConfig
@@ -31,8 +33,6 @@ from fsm_control.tuning import (
     migo_pid,
     peak_sensitivity,
 )
-
-from fsm_control import LoopAnalysis, LoopConfig, PidConfig, create
 
 LOOP = LoopConfig()
 PLANT = nominal_plant(LOOP.model, LOOP.dt)

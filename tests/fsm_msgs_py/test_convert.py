@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from fsm_msgs_py.errors import MessageTypeError, NonFiniteError, ShapeError, StampError
 from hypothesis import given
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 from fsm_msgs_py import convert, topics
+from fsm_msgs_py.errors import MessageTypeError, NonFiniteError, ShapeError, StampError
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)

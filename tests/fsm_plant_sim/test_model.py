@@ -7,12 +7,12 @@ import math
 import control
 import numpy as np
 import pytest
-from fsm_plant_sim.errors import PlantError
-from fsm_plant_sim.model import linear_plant, true_transfer
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fsm_plant_sim import MirrorPlant, PlantConfig, Resonance, SensorConfig, TransferModel
+from fsm_plant_sim.errors import PlantError
+from fsm_plant_sim.model import linear_plant, true_transfer
 
 DT = 2e-4
 QUIET = SensorConfig(noise_rms=0.0, latency_samples=0)

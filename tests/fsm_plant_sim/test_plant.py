@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from fsm_plant_sim.errors import PlantError
-from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fsm_plant_sim import MirrorPlant, PlantConfig, SensorConfig
+from fsm_plant_sim.errors import PlantError
+from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
 
 DT = 2e-4
 

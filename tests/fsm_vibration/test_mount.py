@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from fsm_vibration.errors import NyquistError, VibrationError
 from scipy import integrate, signal
 
 from fsm_vibration import (
@@ -20,6 +19,7 @@ from fsm_vibration import (
     mirror_ms_g2,
     mirror_rms_g,
 )
+from fsm_vibration.errors import NyquistError, VibrationError
 
 FS = 5000.0
 DT = 1.0 / FS

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fsm_vibration.errors import ProfileError, VibrationError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
@@ -21,6 +20,7 @@ from fsm_vibration import (
     mirror_rms_g,
     profile_names,
 )
+from fsm_vibration.errors import ProfileError, VibrationError
 
 
 def reference_psd(breakpoints: tuple[tuple[float, float], ...], f: float) -> float:

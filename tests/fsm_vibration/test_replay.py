@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fsm_vibration.errors import ReplayError, ReplayExhaustedError, VibrationError
 
 from fsm_vibration import (
     MountConfig,
@@ -19,6 +18,7 @@ from fsm_vibration import (
     load_recording,
     write_recording,
 )
+from fsm_vibration.errors import ReplayError, ReplayExhaustedError, VibrationError
 
 
 def test_csv_round_trip_is_exact(tmp_path: Path) -> None:

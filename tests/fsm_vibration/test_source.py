@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fsm_vibration.errors import NyquistError, ProfileError, VibrationError
 
 import fsm_vibration
 from fsm_vibration import (
@@ -21,6 +20,7 @@ from fsm_vibration import (
     VibrationSource,
     get_profile,
 )
+from fsm_vibration.errors import NyquistError, ProfileError, VibrationError
 
 DT = 1.0 / 5000.0
 

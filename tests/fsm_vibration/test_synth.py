@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from fsm_vibration.errors import NyquistError, VibrationError
 from numpy.typing import NDArray
 from scipy import integrate, signal
 
 from fsm_vibration import G0, PsdProfile, RandomVibration, Tone, design_fir, get_profile
+from fsm_vibration.errors import NyquistError, VibrationError
 
 FS = 5000.0
 DT = 1.0 / FS

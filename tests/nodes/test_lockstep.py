@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fsm_analysis.engine import simulate, vibration_disturbance
-from fsm_analysis.scenario import load_scenario
-from fsm_bringup.params import node_params, to_ros_yaml
-from fsm_msgs_py.convert import msg_to_state, time_to_ns, vector3_to_array
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 
+from fsm_analysis.engine import simulate, vibration_disturbance
+from fsm_analysis.scenario import load_scenario
+from fsm_bringup.params import node_params, to_ros_yaml
 from fsm_msgs_py import qos
+from fsm_msgs_py.convert import msg_to_state, time_to_ns, vector3_to_array
 from fsm_vibration import Coupling
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

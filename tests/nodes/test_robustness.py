@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from fsm_msgs_py.convert import array_to_vector3, time_to_ns, vector3_to_array
 from geometry_msgs.msg import Vector3Stamped
 
 from fsm_msgs_py import qos
+from fsm_msgs_py.convert import array_to_vector3, time_to_ns, vector3_to_array
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent

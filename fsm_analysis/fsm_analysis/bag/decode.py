@@ -21,11 +21,11 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
-from fsm_msgs_py.units import AXES, N_AXES
 from numpy.typing import ArrayLike, NDArray
 
 from fsm_analysis.bag.reader import BagReader
 from fsm_analysis.errors import BagError
+from fsm_msgs_py.units import AXES, N_AXES
 
 VECTOR3_STAMPED: Final = 'geometry_msgs/msg/Vector3Stamped'
 ACCEL_STAMPED: Final = 'geometry_msgs/msg/AccelStamped'

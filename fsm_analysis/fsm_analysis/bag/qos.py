@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from typing import Any, Final, TypeVar
 
 import yaml
-from fsm_msgs_py.topics import QosKind
 
 from fsm_analysis.errors import BagError
+from fsm_msgs_py.topics import QosKind
 
 _NS_PER_S: Final = 1_000_000_000
 _INT64_MAX: Final = 2**63 - 1

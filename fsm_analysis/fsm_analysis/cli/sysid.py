@@ -126,12 +126,11 @@ def _options(args: argparse.Namespace) -> Any:
 
 
 def _simulated(args: argparse.Namespace) -> tuple[Any, Any]:
-    from fsm_plant_sim.config import Resonance
-
     from fsm_analysis.scenario import load_scenario
     from fsm_analysis.sysid import simulate_sweep
     from fsm_control import ConfigError
     from fsm_plant_sim import PlantError
+    from fsm_plant_sim.config import Resonance
 
     sc = load_scenario(args.scenario)
     try:
@@ -248,11 +247,10 @@ def _margins_dict(mg: Any) -> dict[str, float]:
 
 
 def _truth(sim: Any, result: Any, scenario: Any) -> dict[str, Any]:
-    from fsm_plant_sim.config import SensorConfig
-
     from fsm_analysis.prediction import plant_ss
     from fsm_analysis.sysid import loop_margins, relative_errors
     from fsm_control import LoopAnalysis, create
+    from fsm_plant_sim.config import SensorConfig
 
     truth = sim.truth
     out: dict[str, Any] = {'model': truth.as_dict()}

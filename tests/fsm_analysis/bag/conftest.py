@@ -27,9 +27,6 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from fsm_analysis.bag import BagWriter, BagWriterOptions, QosProfile, contract_qos
-from fsm_analysis.bag.qos import INFINITE, Durability, Reliability
-from fsm_msgs_py.convert import ControllerState, accel_to_msg, array_to_vector3, state_to_msg
 from geometry_msgs.msg import Vector3Stamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -38,6 +35,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
+
+from fsm_analysis.bag import BagWriter, BagWriterOptions, QosProfile, contract_qos
+from fsm_analysis.bag.qos import INFINITE, Durability, Reliability
+from fsm_msgs_py.convert import ControllerState, accel_to_msg, array_to_vector3, state_to_msg
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 T0 = 1_700_000_000_000_000_000

@@ -13,9 +13,10 @@ from __future__ import annotations
 import sys
 import time
 
-from fsm_analysis.bag import BagWriter, BagWriterOptions, contract_qos
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.serialization import serialize_message
+
+from fsm_analysis.bag import BagWriter, BagWriterOptions, contract_qos
 
 
 def main() -> None:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from fsm_analysis.bag import BagWriterOptions
 from fsm_analysis.cli.bag import main
 

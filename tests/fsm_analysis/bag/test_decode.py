@@ -7,6 +7,13 @@ import time
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import serialize_message
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+
 from fsm_analysis.bag import (
     BagWriter,
     decode_accel_stamped,
@@ -20,13 +27,6 @@ from fsm_analysis.bag import (
 )
 from fsm_analysis.bag.decode import MODE_PREFIX, controller_state
 from fsm_analysis.errors import BagError
-from geometry_msgs.msg import AccelStamped, Vector3Stamped
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from rclpy.serialization import serialize_message
-from rosbags.typesys import Stores, get_typestore
-from sensor_msgs.msg import JointState
-
 from fsm_msgs_py import convert
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

@@ -12,13 +12,14 @@ from pathlib import Path
 
 import pytest
 import yaml
-from fsm_analysis.bag import BagWriterOptions, open_bag, recover
-from fsm_analysis.bag.reader import check_file
-from fsm_analysis.errors import BagError, IncompleteBagError
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
+
+from fsm_analysis.bag import BagWriterOptions, open_bag, recover
+from fsm_analysis.bag.reader import check_file
+from fsm_analysis.errors import BagError, IncompleteBagError
 
 SCRIPT = Path(__file__).with_name('kill_writer.py')
 MARK = re.compile(r'DURABLE (\d+) MEASURED (\d+)')

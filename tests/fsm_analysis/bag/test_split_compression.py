@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 import yaml
-from fsm_analysis.bag import BagWriterOptions, open_bag
 from mcap.reader import make_reader
+
+from fsm_analysis.bag import BagWriterOptions, open_bag
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])

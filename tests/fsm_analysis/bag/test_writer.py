@@ -10,6 +10,12 @@ from pathlib import Path
 
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap.writer import IndexType
+from mcap.writer import Writer as McapWriter
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
 from fsm_analysis.bag import (
     BagWriter,
     BagWriterOptions,
@@ -20,11 +26,6 @@ from fsm_analysis.bag import (
 from fsm_analysis.bag.definitions import lookup_type
 from fsm_analysis.bag.qos import INFINITE, contract_qos, dump_qos_profiles, parse_qos_profiles
 from fsm_analysis.errors import BagError
-from mcap.reader import make_reader
-from mcap.writer import IndexType
-from mcap.writer import Writer as McapWriter
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 SHARE = Path(__file__).resolve().parents[3] / '.venv' / 'share'
@@ -215,11 +216,11 @@ def test_reads_a_bag_written_by_rosbags_own_writer(tmp_path, stream, kit):
 
 
 def test_qos_from_rclpy_profiles_matches_the_contract_mirror():
-    from fsm_msgs_py.topics import ALL_TOPICS
     from rclpy.duration import Duration
     from rclpy.qos import QoSProfile
 
     from fsm_msgs_py import qos as contract
+    from fsm_msgs_py.topics import ALL_TOPICS
 
     for spec in ALL_TOPICS:
         assert qos_from_rclpy(contract.publisher_qos(spec)) == contract_qos(spec.qos), spec.name
