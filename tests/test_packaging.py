@@ -132,3 +132,12 @@ def test_every_package_has_the_ament_files() -> None:
         assert not (ROOT / forbidden).exists(), (
             f'no {forbidden} at the root: pyproject.toml installs everything'
         )
+
+
+def test_parameter_reference_is_current() -> None:
+    """docs/parameters.md is what `python -m fsm_bringup.paramdoc` prints now."""
+    from fsm_bringup.paramdoc import render
+
+    assert (ROOT / 'docs' / 'parameters.md').read_text() == render(), (
+        'regenerate: python -m fsm_bringup.paramdoc > docs/parameters.md'
+    )

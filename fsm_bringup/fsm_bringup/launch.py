@@ -51,6 +51,8 @@ def executable(name: str) -> str:
 #: niceness needs no privilege) lets the scheduler favour the loop.
 BACKGROUND_NODES = ('analysis', 'vibration')
 BACKGROUND_NICE = int(os.environ.get('FSM_BACKGROUND_NICE', '10'))
+#: Stopped after the others, so the bag holds the end of the run and closes completely.
+LAST_TO_STOP = ('analysis',)
 
 
 @dataclass
@@ -106,22 +108,35 @@ class Graph:
         """Children still running."""
         return [c for c in self.children if c.proc.poll() is None]
 
-    def stop(self, timeout: float = 1.5) -> dict[str, int]:
-        """SIGINT everyone, wait, SIGKILL what is left; returns exit codes."""
-        for c in self.alive():
-            with contextlib.suppress(ProcessLookupError):
-                c.proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + timeout
+    def stop(self, timeout: float = 1.8) -> dict[str, int]:
+        """Stop everything within `timeout`; returns exit codes.
+
+        The loop nodes get SIGINT first, the recorder after them (it keeps recording what is
+        still in flight and then closes its bag); whatever has not exited by its share of the
+        time gets SIGKILL.
+        """
+        first = [c for c in self.children if c.name not in LAST_TO_STOP]
+        last = [c for c in self.children if c.name in LAST_TO_STOP]
+        t0 = time.monotonic()
+        self._stop_group(first, t0 + 0.45 * timeout)
+        self._stop_group(last, t0 + timeout)
         for c in self.children:
+            if c.handle is not None:
+                c.handle.close()
+        return {c.name: int(c.proc.returncode) for c in self.children}
+
+    @staticmethod
+    def _stop_group(children: list[Child], deadline: float) -> None:
+        for c in children:
+            if c.proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    c.proc.send_signal(signal.SIGINT)
+        for c in children:
             try:
                 c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 c.proc.kill()
                 c.proc.wait(timeout=2.0)
-        for c in self.children:
-            if c.handle is not None:
-                c.handle.close()
-        return {c.name: int(c.proc.returncode) for c in self.children}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,7 +180,7 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
     from fsm_analysis.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    per_node = node_params(scenario, mode=args.mode)
+    per_node = node_params(scenario, mode=args.mode, time_mode=args.time_mode or 'lockstep')
     if args.params is not None:
         per_node = merge(per_node, read_ros_yaml(args.params))
     if args.mode is not None:
@@ -177,6 +192,9 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         per_node['plant_sim']['disturbance'] = 'none'
     if args.record is not None:
         per_node['analysis']['output'] = str(args.record)
+        # the controller and the recorder both see sample 0 (unless the user said otherwise)
+        subs = int(per_node['plant_sim'].get('wait_for_subscribers', 1))
+        per_node['plant_sim']['wait_for_subscribers'] = max(subs, 2)
     stamp = datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
     log_dir = args.log_dir or Path('runs') / f'{stamp}-launch'
     log_dir.mkdir(parents=True, exist_ok=True)

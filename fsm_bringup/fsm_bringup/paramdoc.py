@@ -71,12 +71,9 @@ def render() -> str:
         '',
         *_table(vibration_specs()),
     ]
-    try:
-        from fsm_analysis.node import param_specs as analysis_specs
+    from fsm_analysis.node import PARAMS as ANALYSIS_PARAMS
 
-        out += ['', '## /fsm/analysis', '', *_table(list(analysis_specs()))]
-    except ImportError:
-        pass
+    out += ['', '## /fsm/analysis', '', *_table(list(ANALYSIS_PARAMS))]
     return '\n'.join(out) + '\n'
 
 

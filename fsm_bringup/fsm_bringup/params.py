@@ -18,7 +18,15 @@ from fsm_analysis.scenario import Scenario
 NODES = ('plant_sim', 'vibration', 'controller', 'analysis')
 
 
-def node_params(scenario: Scenario, *, mode: str | None = None) -> dict[str, dict[str, Any]]:
+#: Lock-step time stops whenever any process is descheduled, so the controller's watchdog
+#: there guards against a dead plant, not a slow one (0.2 s, the node default, is for real
+#: time and real mirrors).
+LOCKSTEP_WATCHDOG_S = 2.0
+
+
+def node_params(
+    scenario: Scenario, *, mode: str | None = None, time_mode: str = 'lockstep'
+) -> dict[str, dict[str, Any]]:
     """Parameters per node name for `scenario` (first seed)."""
     p = scenario.params
     seed = int(scenario.seeds[0])
@@ -26,6 +34,8 @@ def node_params(scenario: Scenario, *, mode: str | None = None) -> dict[str, dic
     plant['rate_hz'] = float(p.get('controller', {}).get('rate_hz', 1.0 / scenario.dt))
     controller = dict(p.get('controller', {}))
     controller['mode'] = mode or scenario.controller.mode
+    if time_mode == 'lockstep':
+        controller.setdefault('watchdog_timeout', LOCKSTEP_WATCHDOG_S)
     vibration = dict(p.get('vibration', {}))
     vibration['rate_hz'] = plant['rate_hz']
     vibration['seed'] = seed

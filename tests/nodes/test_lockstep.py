@@ -36,19 +36,29 @@ def _graph_params(tmp_path: Path, mode: str, extra: dict[str, dict] | None = Non
     return path
 
 
-def _start(procs, params: Path, nodes=('vibration', 'controller', 'plant_sim')):
+def _start(procs, params: Path, listener=None, nodes=('vibration', 'controller', 'plant_sim')):
+    """Start the nodes, the plant last: once the listener hears the publishers of its other
+    topics, so the test's own subscriptions see sample 0 of every topic (the plant itself
+    only waits for its readers of `measured`)."""
     exe = {
         'plant_sim': 'fsm-plant-sim',
         'vibration': 'fsm-vibration',
         'controller': 'fsm-controller',
     }
-    return {
-        n: procs.start(
+    started = {}
+    for n in nodes:
+        if n == 'plant_sim' and listener is not None:
+            others = [t for t in listener.messages if not t.endswith('/measured')]
+            listener.wait_for(
+                lambda others=others: all(listener.node.count_publishers(t) >= 1 for t in others),
+                60,
+                'the publishers of the listened topics',
+            )
+        started[n] = procs.start(
             [str(BIN / exe[n]), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)],
             name=n,
         )
-        for n in nodes
-    }
+    return started
 
 
 def _engine(mode: str, n: int, schedule=()):
@@ -70,7 +80,7 @@ def _engine(mode: str, n: int, schedule=()):
 def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, mode: str) -> None:
     listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
     listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
-    nodes = _start(procs, _graph_params(tmp_path, mode))
+    nodes = _start(procs, _graph_params(tmp_path, mode), listener)
     listener.wait_for(
         lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish its duration'
     )
@@ -99,7 +109,7 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     listener.subscribe('/fsm/controller/state', JointState, qos.STREAM_SUB_LOSSLESS)
     listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
     nodes = _start(
-        procs, _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': 4000 * 2e-4}})
+        procs, _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': 4000 * 2e-4}}), listener
     )
     listener.wait_for(
         lambda: len(listener.get('/fsm/controller/state')) > 300, 60, 'the graph to run'
