@@ -241,7 +241,12 @@ class ControllerNode(Node):
         self.last_stamp = stamp
         self.last_msg = out
         self.samples += 1
-        if self.state_every and self.samples % self.state_every == 0:
+        # Only built when someone listens: it is a second message per sample on the hot path.
+        if (
+            self.state_every
+            and self.samples % self.state_every == 0
+            and self.pub_state.get_subscription_count() > 0
+        ):
             state = convert.ControllerState(
                 stamp_ns=stamp,
                 mode=law.mode,
