@@ -64,7 +64,10 @@ class Conductor:
         from fsm_msgs_py.convert import time_to_ns
 
         if not rclpy.ok():
-            rclpy.init(args=['fsm_demo'])
+            from rclpy.signals import SignalHandlerOptions
+
+            # the demo handles Ctrl-C itself (stop the graph, keep the bag, analyse it)
+            rclpy.init(args=['fsm_demo'], signal_handler_options=SignalHandlerOptions.NO)
         self.rclpy = rclpy
         self.node = rclpy.create_node('fsm_demo', start_parameter_services=False)
         self.rate = rate
@@ -82,8 +85,13 @@ class Conductor:
         self.thread.start()
 
     def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
         while not self.stop.is_set():
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+            try:
+                self.rclpy.spin_once(self.node, timeout_sec=0.05)
+            except ExternalShutdownException:
+                return
 
     def _on_measured(self, msg: Any) -> None:
         k = round(self._time_to_ns(msg.header.stamp) * self.rate * 1e-9)

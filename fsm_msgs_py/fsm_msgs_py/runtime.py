@@ -280,6 +280,11 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
             traceback.print_exc()
         code = 1
     finally:
+        # A terminal's Ctrl-C reaches every process of the group and the launcher then sends
+        # SIGINT again: once shutting down, further SIGINT/SIGTERM must not interrupt the
+        # cleanup (the recorder closing its bag). A hung node is still stopped by SIGKILL.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
         if node is not None:
             close = getattr(node, 'close', None)
             if close is not None:
@@ -290,4 +295,6 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
                     code = 1
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig in (signal.SIGINT, signal.SIGTERM):  # rclpy's shutdown may have restored its own
+            signal.signal(sig, signal.SIG_IGN)
     return code
