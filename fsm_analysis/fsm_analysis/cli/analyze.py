@@ -21,35 +21,24 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
 
+from fsm_analysis.cli.common import (
+    EXIT_OK,
+    Parser,
+    error,
+    run_main,
+)
 from fsm_analysis.errors import AnalysisError
 
 PROG = 'fsm-analyze'
-EXIT_OK = 0
-EXIT_ERROR = 1
-EXIT_USAGE = 2
-EXIT_INTERNAL = 3
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but usage errors are one line and raise instead of exiting."""
-
-    def error(self, message: str) -> NoReturn:
-        raise _UsageError(message)
-
-
-def _parser() -> _Parser:
-    p = _Parser(
+def _parser() -> Parser:
+    p = Parser(
         prog=PROG,
         description="The paper's tables, spectra and plots from a recorded bag (docs/analysis.md).",
     )
@@ -127,33 +116,12 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _error(message: str) -> None:
-    text = ' '.join(str(message).split())
-    print(f'{PROG}: error: {text}', file=sys.stderr)
+    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `fsm-analyze`; returns the exit status."""
-    try:
-        args = _parser().parse_args(argv)
-        return _run(args)
-    except _UsageError as exc:
-        _error(f'{exc} (see {PROG} --help)')
-        return EXIT_USAGE
-    except AnalysisError as exc:
-        _error(str(exc))
-        return EXIT_ERROR
-    except OSError as exc:
-        where = f' {exc.filename}' if exc.filename else ''
-        _error(f'{exc.strerror or exc}{where}')
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        _error('interrupted')
-        return 130
-    except Exception as exc:
-        if os.environ.get('FSM_DEBUG'):
-            raise
-        _error(f'unexpected {type(exc).__name__}: {exc} (set FSM_DEBUG=1 for a traceback)')
-        return EXIT_INTERNAL
+    return run_main(PROG, _parser, _run, argv)
 
 
 if __name__ == '__main__':

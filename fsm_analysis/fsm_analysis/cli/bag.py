@@ -11,39 +11,28 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
 
 from fsm_analysis.bag.info import bag_info, format_info, info_dict
 from fsm_analysis.bag.recover import RecoveryReport, recover
-from fsm_analysis.errors import AnalysisError
+from fsm_analysis.cli.common import (
+    EXIT_OK,
+    Parser,
+    UsageError,
+    error,
+    run_main,
+)
 
 PROG = 'fsm-bag'
-EXIT_OK = 0
-EXIT_ERROR = 1
-EXIT_USAGE = 2
-EXIT_INTERNAL = 3
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but usage errors are one line and raise instead of exiting."""
-
-    def error(self, message: str) -> NoReturn:
-        raise _UsageError(message)
-
-
-def _parser() -> _Parser:
-    parser = _Parser(
+def _parser() -> Parser:
+    parser = Parser(
         prog=PROG,
         description='Inspect and repair rosbag2 MCAP bags (ROS 2 Jazzy, metadata version 9).',
     )
-    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=Parser)
     info = sub.add_parser('info', help='topics, types, counts, rates, times, files, size')
     info.add_argument('bag', metavar='BAG', help='bag directory or .mcap file')
     info.add_argument('--json', action='store_true', help='print JSON instead of text')
@@ -105,38 +94,16 @@ def _run(args: argparse.Namespace) -> int:
         )
         _print_recovery(report)
         return EXIT_OK
-    raise _UsageError('a command is required (info, recover)')
+    raise UsageError('a command is required (info, recover)')
 
 
 def _error(message: str) -> None:
-    text = ' '.join(str(message).split())
-    print(f'{PROG}: error: {text}', file=sys.stderr)
+    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `fsm-bag`; returns the exit status."""
-    parser = _parser()
-    try:
-        args = parser.parse_args(argv)
-        return _run(args)
-    except _UsageError as exc:
-        _error(f'{exc} (see {PROG} --help)')
-        return EXIT_USAGE
-    except AnalysisError as exc:
-        _error(str(exc))
-        return EXIT_ERROR
-    except OSError as exc:
-        where = f' {exc.filename}' if exc.filename else ''
-        _error(f'{exc.strerror or exc}{where}')
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        _error('interrupted')
-        return 130
-    except Exception as exc:
-        if os.environ.get('FSM_DEBUG'):
-            raise
-        _error(f'unexpected {type(exc).__name__}: {exc} (set FSM_DEBUG=1 for a traceback)')
-        return EXIT_INTERNAL
+    return run_main(PROG, _parser, _run, argv)
 
 
 if __name__ == '__main__':

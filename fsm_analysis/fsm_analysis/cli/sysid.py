@@ -17,36 +17,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
-from fsm_analysis.errors import AnalysisError, SysIdError
+from fsm_analysis.cli.common import (
+    EXIT_OK,
+    Parser,
+    UsageError,
+    error,
+    run_main,
+)
+from fsm_analysis.errors import SysIdError
 
 PROG = 'fsm-sysid'
-EXIT_OK = 0
-EXIT_ERROR = 1
-EXIT_USAGE = 2
-EXIT_INTERNAL = 3
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but usage errors are one line and raise instead of exiting."""
-
-    def error(self, message: str) -> NoReturn:
-        raise _UsageError(message)
-
-
-def _parser() -> _Parser:
-    p = _Parser(
+def _parser() -> Parser:
+    p = Parser(
         prog=PROG,
         description='Identify the mirror model (V -> mrad) from a white-noise or chirp sweep.',
     )
@@ -299,11 +290,11 @@ def _out_dir(arg: Path | None) -> Path:
 
 def _run(args: argparse.Namespace) -> int:
     if args.simulate and args.bag:
-        raise _UsageError('give either BAG or --simulate, not both')
+        raise UsageError('give either BAG or --simulate, not both')
     if not args.simulate and not args.bag:
-        raise _UsageError('a BAG is required (or --simulate)')
+        raise UsageError('a BAG is required (or --simulate)')
     if args.record is not None and not args.simulate:
-        raise _UsageError('--record only goes with --simulate')
+        raise UsageError('--record only goes with --simulate')
     from fsm_analysis.sysid import identify, params_yaml, result_dict
 
     options = _options(args)
@@ -363,34 +354,12 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _error(message: str) -> None:
-    text = ' '.join(str(message).split())
-    print(f'{PROG}: error: {text}', file=sys.stderr)
+    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `fsm-sysid`; returns the exit status."""
-    parser = _parser()
-    try:
-        args = parser.parse_args(argv)
-        return _run(args)
-    except _UsageError as exc:
-        _error(f'{exc} (see {PROG} --help)')
-        return EXIT_USAGE
-    except AnalysisError as exc:
-        _error(str(exc))
-        return EXIT_ERROR
-    except OSError as exc:
-        where = f' {exc.filename}' if exc.filename else ''
-        _error(f'{exc.strerror or exc}{where}')
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        _error('interrupted')
-        return 130
-    except Exception as exc:
-        if os.environ.get('FSM_DEBUG'):
-            raise
-        _error(f'unexpected {type(exc).__name__}: {exc} (set FSM_DEBUG=1 for a traceback)')
-        return EXIT_INTERNAL
+    return run_main(PROG, _parser, _run, argv)
 
 
 if __name__ == '__main__':
