@@ -215,6 +215,10 @@ class IntervalStats:
         }
 
 
+#: How long a node that finished on its own keeps spinning before it exits [s].
+LINGER_S = 0.3
+
+
 def make_executor() -> Any:
     """The executor of the suite's nodes: `FSM_EXECUTOR=single|events` (default events).
 
@@ -265,6 +269,11 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
             if finished is not None and finished.is_set():
+                # A node that ends on its own (the plant at its duration) lingers briefly, so
+                # the reliable delivery of its last messages completes before it leaves.
+                linger_end = time.monotonic() + LINGER_S
+                while time.monotonic() < linger_end and not stop.is_set() and rclpy.ok():
+                    executor.spin_once(timeout_sec=0.02)
                 break
         if profiler is not None:
             profiler.disable()

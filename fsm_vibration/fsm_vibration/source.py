@@ -9,6 +9,7 @@ tones, interpolation, mount filter) runs on fixed internal blocks.
 
 from __future__ import annotations
 
+import abc
 import math
 import os
 from collections.abc import Iterator
@@ -119,7 +120,7 @@ class AccelSource(Protocol):
     def reset(self) -> None: ...
 
 
-class _BlockSource:
+class _BlockSource(abc.ABC):
     """Shared streaming of (table | mirror) internal blocks into `VibrationBlock`s."""
 
     dt: float
@@ -130,8 +131,9 @@ class _BlockSource:
         self._samples_emitted = 0
         self._queue = BlockQueue(self._stream().__next__, 2 * self.n_axes)
 
+    @abc.abstractmethod
     def _stream(self) -> Iterator[FloatArray]:
-        raise NotImplementedError
+        """The internal blocks of the source, each (block, 2 * n_axes): table | mirror."""
 
     @property
     def samples_emitted(self) -> int:

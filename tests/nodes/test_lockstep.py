@@ -161,11 +161,11 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     assert all(m == 'pid' for m in modes[:k_switch])
     assert all(m == 'arc' for m in modes[k_switch:])
     # The same switch at the same sample in the offline engine gives the same run
-    n = len(states)
-    trace = _engine('pid', n, schedule=[(k_switch, 'arc')])
     meas = {
         time_to_ns(m.header.stamp): vector3_to_array(m)[1] for m in listener.get('/fsm/measured')
     }
+    n = min(len(states), len(meas))  # the plant's final sample may come after its last state
+    trace = _engine('pid', n, schedule=[(k_switch, 'arc')])
     y_graph = np.array([meas[round(k * 1e9 / 5000)] for k in range(n)])
     assert np.max(np.abs(y_graph - trace.measured[:, 0, :])) <= 1e-9
     du = np.abs(np.diff(trace.command[:, 0, :], axis=0)).max(axis=1)
