@@ -31,13 +31,13 @@ PING = textwrap.dedent("""
     import sys, time, rclpy
     from geometry_msgs.msg import Vector3Stamped
     from fsm_msgs_py import qos, runtime
-    role, n = sys.argv[1], int(sys.argv[2])
+    role, n, raw = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'raw'
     rclpy.init()
     node = rclpy.create_node('bench_' + role)
     ex = runtime.make_executor(); ex.add_node(node)
     if role == 'pong':
         pub = node.create_publisher(Vector3Stamped, 'bench_pong', qos.STREAM_PUB)
-        node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos.STREAM_SUB_LOSSLESS)
+        node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos.STREAM_SUB_LOSSLESS, raw=raw)
         t0 = time.time()
         while time.time() - t0 < 120 and rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
@@ -48,23 +48,29 @@ PING = textwrap.dedent("""
             got[0] += 1
             if got[0] < n:
                 pub.publish(m)
-        node.create_subscription(Vector3Stamped, 'bench_pong', cb, qos.STREAM_SUB_LOSSLESS)
+        node.create_subscription(Vector3Stamped, 'bench_pong', cb, qos.STREAM_SUB_LOSSLESS, raw=raw)
         while pub.get_subscription_count() < 1 or node.count_publishers('bench_pong') < 1:
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)
-        t = time.perf_counter(); pub.publish(Vector3Stamped())
+        first = Vector3Stamped()
+        if raw:
+            from rclpy.serialization import serialize_message
+            first = serialize_message(first)
+        t = time.perf_counter(); pub.publish(first)
         while got[0] < n:
             ex.spin_once(timeout_sec=0.1)
         print(n / (time.perf_counter() - t), flush=True)
 """)
 
 
-def ping_pong(n: int) -> float:
+def ping_pong(n: int, *, raw: bool = False) -> float:
+    """Round trips per second; `raw` passes CDR bytes as the suite's hot path does."""
     env = dict(os.environ)
-    pong = subprocess.Popen([sys.executable, '-c', PING, 'pong', str(n)], env=env)
+    mode = 'raw' if raw else 'msg'
+    pong = subprocess.Popen([sys.executable, '-c', PING, 'pong', str(n), mode], env=env)
     try:
         out = subprocess.run(
-            [sys.executable, '-c', PING, 'ping', str(n)],
+            [sys.executable, '-c', PING, 'ping', str(n), mode],
             env=env,
             capture_output=True,
             text=True,
@@ -186,22 +192,31 @@ def main() -> int:
     args = p.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     pp = ping_pong(5000)
+    pp_raw = ping_pong(5000, raw=True)
+    executor = os.environ.get('FSM_EXECUTOR', 'events')
+    print(f'raw rclpy ping-pong ({executor} executor), message objects: {pp:,.0f} round trips/s')
     print(
-        f'raw rclpy ping-pong ({os.environ.get("FSM_EXECUTOR", "events")} executor): {pp:,.0f} round trips/s'
+        f'raw rclpy ping-pong ({executor} executor), CDR bytes:       {pp_raw:,.0f} round trips/s'
     )
     ls = lockstep(args.samples, record=False)
+    rate = ls['steps_per_s']
     print(
-        f'lock-step graph (plant + vibration + controller): {ls["steps_per_s"]:,.0f} steps/s -> ratio {ls["steps_per_s"] / pp:.2f} (target >= 0.7)'
+        f'lock-step graph (plant + vibration + controller): {rate:,.0f} steps/s -> ratio '
+        f'{rate / pp:.2f} to the message ping-pong, {rate / pp_raw:.2f} to the bytes one '
+        '(target >= 0.7)'
     )
     doc: dict[str, Any] = {
         'ping_pong_round_trips_per_s': pp,
+        'ping_pong_raw_round_trips_per_s': pp_raw,
         'lockstep': ls,
-        'ratio': ls['steps_per_s'] / pp,
+        'ratio': rate / pp,
+        'ratio_raw': rate / pp_raw,
     }
     if args.record:
         lr = lockstep(args.samples, record=True)
         print(
-            f'lock-step graph + recorder: {lr["steps_per_s"]:,.0f} steps/s -> ratio {lr["steps_per_s"] / pp:.2f}'
+            f'lock-step graph + recorder: {lr["steps_per_s"]:,.0f} steps/s -> ratio '
+            f'{lr["steps_per_s"] / pp:.2f} / {lr["steps_per_s"] / pp_raw:.2f}'
         )
         doc['lockstep_recording'] = lr
     if args.realtime_s > 0:

@@ -14,6 +14,7 @@ and counted; malformed messages are counted and dropped.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -26,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
-from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py import cdr, convert, qos, runtime, topics
 from fsm_msgs_py.errors import ContractError
 from fsm_msgs_py.units import ACTUATOR_FRAME
 
@@ -129,12 +130,15 @@ class ControllerNode(Node):
             qos.publisher_qos(topics.CONTROLLER_STATE),
         )
         self.pub_mode = self.create_publisher(String, topics.CONTROLLER_MODE.name, qos.LATCHED)
+        # raw: the CDR bytes, decoded by fsm_msgs_py.cdr (the hot path, see cdr.py)
         self.create_subscription(
             Vector3Stamped,
             topics.MEASURED.name,
             self._on_measured,
             qos.subscriber_qos(topics.MEASURED, lossless=lossless),
+            raw=True,
         )
+        self.cmd_codec = cdr.Vector3Codec(ACTUATOR_FRAME)
         self.create_subscription(
             Vector3Stamped,
             topics.REFERENCE.name,
@@ -145,7 +149,7 @@ class ControllerNode(Node):
         self.reference = np.zeros(2)
         self.stamps = convert.StampSequence(topic=topics.MEASURED.name)
         self.last_stamp: int | None = None
-        self.last_msg: Vector3Stamped | None = None
+        self.last_msg: bytes | None = None
         self.samples = 0
         self.malformed = 0
         self.stale = 0
@@ -211,14 +215,15 @@ class ControllerNode(Node):
             return
         self.reference = ref
 
-    def _on_measured(self, msg: Vector3Stamped) -> None:
+    def _on_measured(self, data: bytes) -> None:
         t0 = time.perf_counter()
         try:
-            stamp = convert.time_to_ns(msg.header.stamp)
-            y = np.array((float(msg.vector.x), float(msg.vector.y)))
-        except (ContractError, AttributeError, TypeError, ValueError):
+            # NaN/Inf pass here on purpose: the law holds its last good command and counts them
+            stamp, x, y_ = cdr.decode_vector3_unchecked(data, 'measured')
+        except (ContractError, struct.error):
             self.malformed += 1
             return
+        y = np.array((x, y_))
         if stamp == self.last_stamp and self.last_msg is not None:
             self.repeats += 1  # re-sent sample: answer again, do not step twice
             self.pub_cmd.publish(self.last_msg)
@@ -236,7 +241,7 @@ class ControllerNode(Node):
             if self.tripped:
                 self.tripped = False
                 self.get_logger().info('measurements resumed: watchdog cleared')
-        out = convert.array_to_vector3(u, stamp_ns=stamp, frame_id=ACTUATOR_FRAME, what='command')
+        out = self.cmd_codec.encode(float(u[0]), float(u[1]), stamp, 'command')
         self.pub_cmd.publish(out)
         self.last_stamp = stamp
         self.last_msg = out
@@ -270,11 +275,7 @@ class ControllerNode(Node):
         self.stamps.reset()  # a restarted plant starts its clock again
         self.last_stamp = None
         self.last_msg = None
-        zero = convert.array_to_vector3(
-            [0.0, 0.0], stamp_ns=0, frame_id=ACTUATOR_FRAME, what='command'
-        )
-        zero.header.stamp = self.get_clock().now().to_msg()
-        self.pub_cmd.publish(zero)
+        self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.get_clock().now().nanoseconds))
         self.get_logger().error(
             f'no valid measurement for {self.watchdog_timeout * 1e3:g} ms: command 0 V'
         )

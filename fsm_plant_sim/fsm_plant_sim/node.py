@@ -13,6 +13,7 @@ acceleration; stamps are the node's clock; timing statistics go to /diagnostics.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -24,7 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py import cdr, convert, qos, runtime, topics
 from fsm_msgs_py.errors import ContractError
 from fsm_msgs_py.units import MIRROR_FRAME
 from fsm_plant_sim import MirrorPlant, PlantConfig, PlantError
@@ -147,11 +148,13 @@ class PlantNode(Node):
         )
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK.name, qos.CLOCK)
         lossless = self.lockstep
+        # raw: the CDR bytes, decoded by fsm_msgs_py.cdr (the hot path, see cdr.py)
         self.create_subscription(
             Vector3Stamped,
             topics.COMMAND.name,
             self._on_command,
             qos.subscriber_qos(topics.COMMAND, lossless=lossless),
+            raw=True,
         )
         if self.use_accel:
             self.create_subscription(
@@ -159,7 +162,9 @@ class PlantNode(Node):
                 topics.BASE_ACCEL.name,
                 self._on_accel,
                 qos.subscriber_qos(topics.BASE_ACCEL, lossless=lossless),
+                raw=True,
             )
+        self.meas_codec = cdr.Vector3Codec(MIRROR_FRAME)
 
         self.accel: dict[int, np.ndarray] = {}
         self.latest_accel = np.zeros(2)
@@ -216,9 +221,7 @@ class PlantNode(Node):
         k = self.plant.k
         stamp = self.stamp_ns(k) if self.lockstep else self.get_clock().now().nanoseconds
         y = self.plant.measured[0]
-        self.pub_meas.publish(
-            convert.array_to_vector3(y, stamp_ns=stamp, frame_id=MIRROR_FRAME, what='measured')
-        )
+        self.pub_meas.publish(self.meas_codec.encode(float(y[0]), float(y[1]), stamp, 'measured'))
         # /clock after the sample: the controller's answer does not wait for it. A re-sent
         # sample always comes with /clock, which tells the vibration source where we wait.
         if self.lockstep and (resend or k % self.clock_every == 0):
@@ -258,13 +261,13 @@ class PlantNode(Node):
 
     # -- lock-step ----------------------------------------------------------------------------
 
-    def _on_command(self, msg: Vector3Stamped) -> None:
+    def _on_command(self, data: bytes) -> None:
         try:
-            stamp = convert.time_to_ns(msg.header.stamp)
-            u = np.array([[float(msg.vector.x), float(msg.vector.y)]])
-        except (ContractError, AttributeError, TypeError, ValueError):
+            stamp, ux, uy = cdr.decode_vector3_unchecked(data, 'command')
+        except (ContractError, struct.error):
             self.bad_commands += 1
             return
+        u = np.array([[ux, uy]])
         if not np.isfinite(u).all():
             self.bad_commands += 1  # the plant's driver holds its last good value
         if not self.lockstep:
@@ -278,13 +281,13 @@ class PlantNode(Node):
         self.pending_cmd = u
         self._advance()
 
-    def _on_accel(self, msg: AccelStamped) -> None:
+    def _on_accel(self, data: bytes) -> None:
         try:
-            stamp, lin, _ = convert.msg_to_accel(msg)
-        except ContractError:
+            stamp, ax, ay = cdr.decode_accel_xy(data)
+        except (ContractError, struct.error):
             self.bad_accels += 1
             return
-        a = lin[:2]
+        a = np.array((ax, ay))
         if not self.lockstep:
             self.latest_accel = a
             return

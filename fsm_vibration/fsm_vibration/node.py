@@ -23,7 +23,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from fsm_msgs_py import convert, qos, runtime, topics
+from fsm_msgs_py import cdr, convert, qos, runtime, topics
 from fsm_msgs_py.units import BASE_FRAME
 from fsm_vibration.errors import VibrationError
 from fsm_vibration.params import VIBRATION_PARAMS, vibration_config_from_params, vibration_params
@@ -156,6 +156,7 @@ class VibrationNode(Node):
             raise SystemExit(msg) from exc
         runtime.on_set_parameters(self, self._validate)
         self.finished = threading.Event()
+        self.codec = cdr.AccelCodec(BASE_FRAME)
         self.pub = self.create_publisher(
             AccelStamped, topics.BASE_ACCEL.name, qos.publisher_qos(topics.BASE_ACCEL)
         )
@@ -228,10 +229,9 @@ class VibrationNode(Node):
         if scale is None:
             scale = self.gain if self.enabled else 0.0
         out = scale * np.asarray(rows, dtype=float)
-        for i, a in enumerate(out):
-            stamp = first_stamp_ns + round(i * step_ns)
-            msg = convert.accel_to_msg((a[0], a[1], 0.0), None, stamp_ns=stamp, frame_id=BASE_FRAME)
-            self.pub.publish(msg)
+        encode = self.codec.encode
+        for i, a in enumerate(out.tolist()):
+            self.pub.publish(encode(a[0], a[1], 0.0, first_stamp_ns + round(i * step_ns)))
         self.published += len(out)
         return out
 

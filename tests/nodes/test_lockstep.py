@@ -109,7 +109,11 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     listener.subscribe('/fsm/controller/state', JointState, qos.STREAM_SUB_LOSSLESS)
     listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
     nodes = _start(
-        procs, _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': 4000 * 2e-4}}), listener
+        # Long enough never to end on its own: the test stops the plant once the switch is
+        # seen, so how fast this machine runs fsm-ctl cannot decide whether it happens.
+        procs,
+        _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': 1e6 * 2e-4}}),
+        listener,
     )
     listener.wait_for(
         lambda: len(listener.get('/fsm/controller/state')) > 300, 60, 'the graph to run'
@@ -153,7 +157,12 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
         check=False,
     )
     assert got.stdout.strip() == '2'
-    listener.wait_for(lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish')
+
+    def arc_samples() -> int:
+        return sum(msg_to_state(m).mode == 'arc' for m in listener.get('/fsm/controller/state'))
+
+    listener.wait_for(lambda: arc_samples() > 1000, 120, 'ARC samples after the switch')
+    assert procs.stop(nodes['plant_sim']) == 0
     states = [msg_to_state(m) for m in listener.get('/fsm/controller/state')]
     modes = [s.mode for s in states]
     assert 'arc' in modes
