@@ -28,7 +28,7 @@ import yaml
 
 BIN = Path(sys.executable).parent
 PING = textwrap.dedent("""
-    import sys, time, rclpy
+    import sys, time, rclpy, rclpy.executors
     from geometry_msgs.msg import Vector3Stamped
     from fsm_msgs_py import qos, runtime
     role, n, raw = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'raw'
@@ -39,8 +39,11 @@ PING = textwrap.dedent("""
         pub = node.create_publisher(Vector3Stamped, 'bench_pong', qos.STREAM_PUB)
         node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos.STREAM_SUB_LOSSLESS, raw=raw)
         t0 = time.time()
-        while time.time() - t0 < 120 and rclpy.ok():
-            ex.spin_once(timeout_sec=0.1)
+        try:  # ended by SIGTERM, which shuts the context down under spin_once
+            while time.time() - t0 < 120 and rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+        except rclpy.executors.ExternalShutdownException:
+            pass
     else:
         pub = node.create_publisher(Vector3Stamped, 'bench_ping', qos.STREAM_PUB)
         got = [0]
