@@ -23,6 +23,12 @@ _ENCAPSULATION: Final = b'\x00\x01\x00\x00'  # CDR, little endian
 _HEAD = struct.Struct('<iII')  # sec, nanosec, frame-id length
 _V3 = struct.Struct('<3d')
 _V6 = struct.Struct('<6d')
+# Decoding also accepts big-endian CDR (a peer on a big-endian host); keyed by byte 1 of the
+# encapsulation header: 0 = CDR_BE, 1 = CDR_LE.
+_DEC = {
+    0: (struct.Struct('>iII'), struct.Struct('>3d'), struct.Struct('>6d')),
+    1: (_HEAD, _V3, _V6),
+}
 _INT32_MAX = 2**31 - 1
 
 
@@ -63,12 +69,14 @@ class Vector3Codec:
         )
 
 
-def _body(data: bytes, n_doubles: int, what: str) -> tuple[int, int]:
-    """(stamp ns, offset of the first double) of a stamped message; checks the layout."""
-    if len(data) < 16 or data[:2] != b'\x00\x01':
-        msg = f'{what}: not little-endian CDR ({len(data)} bytes)'
+def _body(data: bytes, n_doubles: int, what: str) -> tuple[int, int, struct.Struct]:
+    """(stamp ns, offset of the first doubles, their unpacker) of a stamped message."""
+    codecs = _DEC.get(data[1]) if len(data) >= 16 and data[0] == 0 else None
+    if codecs is None:
+        msg = f'{what}: not a plain CDR message ({len(data)} bytes)'
         raise MessageTypeError(msg)
-    sec, nanosec, slen = _HEAD.unpack_from(data, 4)
+    head, v3, v6 = codecs
+    sec, nanosec, slen = head.unpack_from(data, 4)
     rel = 12 + slen
     rel += (-rel) % 8
     off = 4 + rel
@@ -81,13 +89,13 @@ def _body(data: bytes, n_doubles: int, what: str) -> tuple[int, int]:
     if nanosec >= NS_PER_S:
         msg = f'stamp nanosec must be in [0, 1e9), got {nanosec}'
         raise StampError(msg)
-    return sec * NS_PER_S + nanosec, off
+    return sec * NS_PER_S + nanosec, off, v3 if n_doubles == 3 else v6
 
 
 def decode_vector3(data: bytes, what: str = 'vector') -> tuple[int, float, float]:
     """Serialized Vector3Stamped -> (stamp ns, x, y), both finite (z is ignored by contract)."""
-    stamp, off = _body(data, 3, what)
-    x, y, _ = _V3.unpack_from(data, off)
+    stamp, off, v3 = _body(data, 3, what)
+    x, y, _ = v3.unpack_from(data, off)
     if not (math.isfinite(x) and math.isfinite(y)):
         msg = f'{what} must be finite, got [{x}, {y}]'
         raise NonFiniteError(msg)
@@ -96,15 +104,15 @@ def decode_vector3(data: bytes, what: str = 'vector') -> tuple[int, float, float
 
 def decode_vector3_unchecked(data: bytes, what: str = 'vector') -> tuple[int, float, float]:
     """As `decode_vector3`, but NaN/Inf values pass (the control law holds and counts them)."""
-    stamp, off = _body(data, 3, what)
-    x, y, _ = _V3.unpack_from(data, off)
+    stamp, off, v3 = _body(data, 3, what)
+    x, y, _ = v3.unpack_from(data, off)
     return stamp, x, y
 
 
 def decode_accel_xy(data: bytes, what: str = 'acceleration') -> tuple[int, float, float]:
     """Serialized AccelStamped -> (stamp ns, linear x, linear y); all six values finite."""
-    stamp, off = _body(data, 6, what)
-    vals = _V6.unpack_from(data, off)
+    stamp, off, v6 = _body(data, 6, what)
+    vals = v6.unpack_from(data, off)
     if not all(math.isfinite(v) for v in vals):
         msg = f'{what} must be finite, got {list(vals)}'
         raise NonFiniteError(msg)

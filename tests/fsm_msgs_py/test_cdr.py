@@ -88,3 +88,26 @@ def test_bad_stamps_and_malformed_bytes() -> None:
         cdr.decode_vector3(b'\x01' * 60)
     with pytest.raises(MessageTypeError):
         cdr.decode_accel_xy(good)  # a Vector3Stamped is too short for an AccelStamped
+
+
+@given(x=finite, y=finite, stamp=stamps, frame=frames)
+def test_big_endian_cdr_from_a_second_serializer_decodes(
+    x: float, y: float, stamp: int, frame: str
+) -> None:
+    sec, nanosec = divmod(stamp, 10**9)
+    header = TS.types['std_msgs/msg/Header'](
+        stamp=TS.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame
+    )
+    v3 = TS.types['geometry_msgs/msg/Vector3']
+    vec = TS.types['geometry_msgs/msg/Vector3Stamped'](header=header, vector=v3(x=x, y=y, z=1.0))
+    data = TS.serialize_cdr(vec, 'geometry_msgs/msg/Vector3Stamped', little_endian=False)
+    assert data[:2] == b'\x00\x00'  # really big-endian
+    assert cdr.decode_vector3(bytes(data)) == (stamp, x, y)
+    acc = TS.types['geometry_msgs/msg/AccelStamped'](
+        header=header,
+        accel=TS.types['geometry_msgs/msg/Accel'](
+            linear=v3(x=x, y=y, z=0.0), angular=v3(x=0.0, y=0.0, z=0.0)
+        ),
+    )
+    data = TS.serialize_cdr(acc, 'geometry_msgs/msg/AccelStamped', little_endian=False)
+    assert cdr.decode_accel_xy(bytes(data)) == (stamp, x, y)
