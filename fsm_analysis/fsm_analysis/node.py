@@ -174,7 +174,9 @@ PARAMS = (
     ),
     runtime.ParamSpec(
         name='drain_timeout_s',
-        default=0.3,
+        # A cap, not a wait: draining ends after 0.1 s without messages. 1 s takes a backlog
+        # of ~30 k messages (a recorder that fell behind) and keeps fsm-launch's stop < 2 s.
+        default=1.0,
         description='On shutdown, keep taking in-flight messages for up to this long',
         unit='s',
         min=0.0,

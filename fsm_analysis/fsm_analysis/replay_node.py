@@ -181,6 +181,8 @@ class ReplayNode(Node):
             for item in messages(self.bag, self.selected, loop=opts.loop):
                 if self.stop.is_set():
                     break
+                if item.loop != self.loops:
+                    self.get_logger().info(f'loop pass {item.loop + 1} starts')
                 self.loops = item.loop
                 if opts.follow_clock_s is not None:
                     if not self._wait_clock(item.key_ns):

@@ -292,7 +292,12 @@ def test_loop_keeps_time_moving_and_sigint_ends_cleanly(procs, recorded, tmp_pat
         60,
         'replay start',
     )
-    time.sleep(1.5)  # ~ 1.5 passes of 0.4 s
+    # one pass is 0.4 s at rate 4; wait for the third to start, however slow the machine is
+    wait_for(
+        lambda: rep.poll() is not None or 'loop pass 3 starts' in procs.output(rep),
+        60,
+        'three loop passes',
+    )
     assert rep.poll() is None, procs.output(rep)
     assert procs.stop(rep, signal.SIGINT) == 0, procs.output(rep)
     time.sleep(0.3)
