@@ -105,7 +105,11 @@ class PidConfig:
         '(derivative on measurement, or a measured velocity)',
         choices=('error', 'velocity'),
     )
-    antiwindup: AntiWindup = param('back_calculation', 'Anti-windup strategy', choices=ANTI_WINDUP)
+    antiwindup: AntiWindup = param(
+        'back_calculation',
+        'Anti-windup strategy of the integrator; any but none also keeps ARC from winding up',
+        choices=ANTI_WINDUP,
+    )
     tracking_gain: float = param(
         0.0,
         'Back-calculation tracking gain (1/Tt); 0 picks 1/sqrt(Ti*Td), or i/p without D',

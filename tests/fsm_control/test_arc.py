@@ -134,3 +134,72 @@ def test_handover_into_arc_clips_the_estimate_to_the_bounds() -> None:
     target = cn * h.y_prev - h.integ - h.c
     assert target[0] < 0.5 < 1.5 < target[1]
     np.testing.assert_array_equal(ctl.law.disturbance_estimate, [0.5, 1.5])
+
+
+# -- saturation: z and dhat do not wind up ----------------------------------------------------
+
+
+def _saturating_run(antiwindup: str, mirror_cls, sim):
+    """0.1 rad (beyond the +-10 V reach of ~59 mrad) for 0.4 s, then 5 mrad."""
+    loop = dataclasses.replace(LOOP, pid=dataclasses.replace(LOOP.pid, antiwindup=antiwindup))
+    law = create('arc', loop=loop, shape=(1,))
+    n = 6000
+    r = np.zeros((n, 1))
+    r[500:2500], r[2500:] = 0.1, 0.005
+    p, dhat = [], []
+
+    def probe(_k: int) -> None:
+        p.append(float(law.sliding_variable[0]))
+        dhat.append(float(law.disturbance_estimate[0]))
+
+    run = sim(law.step, mirror_cls(loop.model, loop.dt, (1,)), n, r=r, before_step=probe)
+    err = np.abs(r[2500:, 0] - run.theta[2500:, 0])
+    late = np.nonzero(err > 0.02 * 0.005)[0]  # 2 % band of the final reference
+    return law, np.array(p), np.array(dhat), (late[-1] + 1) * loop.dt, run
+
+
+def test_saturation_winds_up_the_law_as_written(mirror_cls, sim) -> None:
+    # The paper's law verbatim: the cut command makes p run away and dhat learn the
+    # shortfall as a disturbance, up to its bound.
+    law, p, dhat, *_ = _saturating_run('none', mirror_cls, sim)
+    assert law.stats.saturated_samples > 1000
+    assert np.abs(p[1000:2500]).max() > 100.0
+    assert np.abs(dhat).max() == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize('antiwindup', ['back_calculation', 'conditional_integration'])
+def test_with_antiwindup_p_and_dhat_stay_put_under_saturation(antiwindup, mirror_cls, sim):
+    law, p, dhat, settle, run = _saturating_run(antiwindup, mirror_cls, sim)
+    assert law.stats.saturated_samples > 1000
+    assert np.abs(run.u).max() == LIM
+    # Jn p' = d - dhat - K p with d = 0: p and dhat stay near zero all through.
+    assert np.abs(p[1000:2500]).max() < 1.0
+    assert np.abs(dhat).max() < 1.0
+    *_, settle_none, _ = _saturating_run('none', mirror_cls, sim)
+    assert settle < 0.8 * settle_none  # the recovery after the saturation is faster
+    assert abs(run.theta[-1, 0] - 0.005) < 1e-9
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(st.floats(-1e-3, 1e-3), min_size=50, max_size=400),
+    st.sampled_from(['back_calculation', 'conditional_integration']),
+)
+def test_within_the_limit_antiwindup_changes_nothing(refs, antiwindup) -> None:
+    # No sample saturates (|r| <= 1 mrad: a few volts at most), so every strategy runs the
+    # paper's law bit for bit.
+    laws = [
+        create(
+            'arc',
+            loop=dataclasses.replace(LOOP, pid=dataclasses.replace(LOOP.pid, antiwindup=aw)),
+            shape=(1,),
+        )
+        for aw in ('none', antiwindup)
+    ]
+    y = np.zeros(1)
+    for r in refs:
+        u0 = laws[0].step(y, np.array([r]))
+        u1 = laws[1].step(y, np.array([r]))
+        assert laws[0].stats.saturated_samples == 0
+        np.testing.assert_array_equal(u0, u1)
+        y = 0.5 * y + 1e-4 * u0  # any causal response: both laws see the same measurement

@@ -13,6 +13,12 @@ p_k = v_k + lambda y_k + z_k; c_k = -dhat_k - K p_k; then
 dhat_{k+1} = clip(dhat_k + Gamma dt p_k, d_m, d_M). The clip is the discrete form of the
 projection: it freezes dhat at a bound while p pushes outward (eq. 16) and also stops the
 one-step overshoot a plain Euler update would make, so dhat stays in [d_m, d_M] always.
+
+Saturation: eq. 12 assumes the computed command is applied. When the limit cuts it, unless
+`pid.antiwindup` is 'none', z integrates the PID force the applied command stands for,
+mu + (u - u_unsat), so Jn p' = d - dhat - K p still holds and neither p nor dhat winds up
+(as written, a long saturation drives dhat to its bound). Within the limit this is the
+paper's law exactly.
 """
 
 from __future__ import annotations
@@ -111,6 +117,7 @@ class ArcLaw(ControlLaw):
         self._g_dt = self.config.gamma * self.dt
         self._dmin = self.config.d_min
         self._dmax = self.config.d_max
+        self._aw_z = self.loop.pid.antiwindup != 'none'
         self._z = np.zeros(self.shape)
         self._dhat = np.zeros(self.shape)
         self._p = np.zeros(self.shape)
@@ -154,6 +161,18 @@ class ArcLaw(ControlLaw):
         np.minimum(dhat, self._dmax, out=dhat)
         self._p = p
         return c
+
+    def _after_command(self, u: FloatArray, v: FloatArray) -> None:
+        # Anti-windup of z (and through p of dhat): integrate the PID force the applied
+        # command corresponds to, mu + (u - u_unsat), instead of mu. Without it a saturated
+        # command leaves Jn p' = u_sat - u_unsat + ..., p runs away and dhat adapts to the
+        # shortfall (to its bound), which comes back as an overshoot after the saturation.
+        # Inside the limit u == u_unsat and nothing changes (the paper's law exactly).
+        if self._aw_z:
+            t1 = self._t1
+            np.subtract(u, self._u_unsat, out=t1)
+            t1 *= self._cmu
+            self._z -= t1
 
     def _start_addon(self, y: FloatArray, fresh: NDArray[np.bool_]) -> None:
         # Start on the sliding surface (p = 0 with zero velocity), so a mirror that starts
