@@ -12,6 +12,7 @@ set exits with code 1 and prints the node's reason.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -38,6 +39,11 @@ def _coerce(text: str, current: Any) -> Any:
         return value
     if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if isinstance(current, float) and isinstance(value, str):
+        # YAML 1.1 reads 1e9, nan and inf as strings; as a number they reach the node, which
+        # gives the reason it rejects a non-finite or out-of-range value.
+        with contextlib.suppress(ValueError):
+            return float(text)
     if isinstance(current, list) and isinstance(value, list):
         if current and isinstance(current[0], float):
             return [float(v) for v in value]

@@ -118,7 +118,7 @@ class ControllerNode(Node):
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
         self._pending: ControllerConfig | None = None
         self._lock = threading.Lock()
-        runtime.on_set_parameters(self, self._validate)
+        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
 
         lossless = bool(values['lossless'])
         self.pub_cmd = self.create_publisher(

@@ -90,8 +90,29 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return d
 
 
+def check_value(spec: ParamSpec, value: Any) -> str | None:
+    """Why `value` breaks the spec's range or choices (None if it does not).
+
+    The descriptors carry the ranges only as text (see `descriptor`), so this is where they
+    are enforced: at start-up for every parameter, and on every set for the parameters no
+    core config validates. NaN fails every range.
+    """
+    if spec.choices and value not in spec.choices:
+        return f'{spec.name} must be one of {", ".join(spec.choices)}, got {value!r}'
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    if spec.min is not None and not value >= spec.min:
+        return f'{spec.name} must be >= {spec.min:g}, got {value:g}'
+    if spec.max is not None and not value <= spec.max:
+        return f'{spec.name} must be <= {spec.max:g}, got {value:g}'
+    return None
+
+
 def declare(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
-    """Declare every parameter; returns name -> value (overrides from --params-file applied)."""
+    """Declare every parameter; returns name -> value (overrides from --params-file applied).
+
+    A value outside its spec's range or choices ends the node (SystemExit with the reason).
+    """
     values: dict[str, Any] = {}
     for spec in specs:
         value = _ros_value(spec.default)
@@ -102,6 +123,10 @@ def declare(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         got = from_ros(param.value)
         # An empty array parameter reads back as None (no value yet): keep it an empty list.
         values[spec.name] = [] if got is None and isinstance(value, list) else got
+        reason = check_value(spec, values[spec.name])
+        if reason:
+            msg = f'invalid parameter: {reason}'
+            raise SystemExit(msg)
     return values
 
 
@@ -121,13 +146,25 @@ def from_ros(value: Any) -> Any:
 Validator = Callable[[Mapping[str, Any]], str | None]
 
 
-def on_set_parameters(node: Node, validate: Validator) -> None:
-    """Register `validate(updates) -> reason | None`; a reason rejects the whole set."""
+def on_set_parameters(node: Node, validate: Validator, specs: Iterable[ParamSpec] = ()) -> None:
+    """Register `validate(updates) -> reason | None`; a reason rejects the whole set.
+
+    `specs` (the node's own parameters, which no core config checks) are range-checked
+    first, so `validate` only sees values within them.
+    """
+    checked = {s.name: s for s in specs}
 
     def callback(params: Sequence[Parameter]) -> SetParametersResult:
         updates = {p.name: from_ros(p.value) for p in params}
         try:
-            reason = validate(updates)
+            reason = next(
+                (
+                    r
+                    for name, value in updates.items()
+                    if name in checked and (r := check_value(checked[name], value))
+                ),
+                None,
+            ) or validate(updates)
         except Exception as exc:
             reason = f'{type(exc).__name__}: {exc}'
         if reason:

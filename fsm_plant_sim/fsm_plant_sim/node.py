@@ -140,7 +140,7 @@ class PlantNode(Node):
         self.seed = int(values['seed'])
         self.plant = MirrorPlant(config=self.config, dt=self.dt, n_axes=2, seeds=(self.seed,))
         self.coupling = np.asarray(self.config.coupling)
-        runtime.on_set_parameters(self, self._validate)
+        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
         self.finished = threading.Event()
 
         self.pub_meas = self.create_publisher(
@@ -202,19 +202,18 @@ class PlantNode(Node):
 
     def _validate(self, updates: Mapping[str, Any]) -> str | None:
         plant_updates = {k: v for k, v in updates.items() if k in PLANT_PARAMS}
-        if not plant_updates:
-            if 'resend_timeout' in updates:
-                self.resend_timeout = float(updates['resend_timeout'])
-            if 'clock_every' in updates:
-                self.clock_every = int(updates['clock_every'])
-            return None
-        try:
-            new = plant_config_from_params(plant_updates, base=self.config)
-        except PlantError as exc:
-            return str(exc)
-        self.config = new
-        self.coupling = np.asarray(new.coupling)
-        self.plant._sigma = new.sensor.noise_rms
+        if plant_updates:
+            try:
+                new = plant_config_from_params(plant_updates, base=self.config)
+            except PlantError as exc:
+                return str(exc)
+            self.config = new
+            self.coupling = np.asarray(new.coupling)
+            self.plant._sigma = new.sensor.noise_rms
+        if 'resend_timeout' in updates:
+            self.resend_timeout = float(updates['resend_timeout'])
+        if 'clock_every' in updates:
+            self.clock_every = int(updates['clock_every'])
         return None
 
     def _publish_sample(self, *, resend: bool = False) -> None:

@@ -154,7 +154,7 @@ class VibrationNode(Node):
         except VibrationError as exc:
             msg = f'invalid vibration parameters: {exc}'
             raise SystemExit(msg) from exc
-        runtime.on_set_parameters(self, self._validate)
+        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
         self.finished = threading.Event()
         self.codec = cdr.AccelCodec(BASE_FRAME)
         self.pub = self.create_publisher(
@@ -204,11 +204,9 @@ class VibrationNode(Node):
         return VibrationSource(config=cfg, dt=self.dt, n_axes=2)
 
     def _validate(self, updates: Mapping[str, Any]) -> str | None:
+        # ranges were checked against NODE_PARAMS before this is called
         if 'gain' in updates:
-            g = float(updates['gain'])
-            if not g >= 0:
-                return f'gain must be >= 0, got {g}'
-            self.gain = g
+            self.gain = float(updates['gain'])
         if 'enabled' in updates:
             self.enabled = bool(updates['enabled'])
         return None

@@ -204,3 +204,49 @@ def test_launch_stops_everything_within_2_s(tmp_path: Path, procs, sig: int) -> 
     assert 'vibration (0)' in text
     assert 'controller (0)' in text
     assert 'plant_sim (0)' in text
+
+
+def _fsm_ctl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(BIN / 'fsm-ctl'), *args], capture_output=True, text=True, timeout=60, check=False
+    )
+
+
+def test_node_level_ranges_are_enforced_on_set_and_at_start(procs, params_file) -> None:
+    """Ranges of node parameters (not in any core config) reject like the core's do."""
+    ctl = procs.start(
+        [str(BIN / 'fsm-controller'), '--ros-args', '-r', '__ns:=/fsm'], name='controller'
+    )
+    for param, value, reason in (
+        ('watchdog_timeout', '-1', 'watchdog_timeout must be >= 0.0001, got -1'),
+        ('watchdog_timeout', 'nan', 'watchdog_timeout must be >= 0.0001, got nan'),
+        ('state_every', '-1', 'state_every must be >= 0, got -1'),
+        ('pid.p', 'nan', 'pid.p'),  # a core parameter: the core's reason
+        ('pid.p', '1e400', 'pid.p'),
+    ):
+        bad = _fsm_ctl('set', 'controller', param, value)
+        assert bad.returncode == 1, bad.stdout + bad.stderr
+        assert reason in bad.stderr
+    assert _fsm_ctl('get', 'controller', 'watchdog_timeout').stdout.strip() == '0.2'
+    ok = _fsm_ctl('set', 'controller', 'watchdog_timeout', '1e-3')
+    assert ok.returncode == 0, ok.stderr
+    assert _fsm_ctl('get', 'controller', 'watchdog_timeout').stdout.strip() == '0.001'
+    assert procs.stop(ctl) == 0
+    # the same range from a parameter file ends the node with the reason
+    params = params_file({'controller': {'watchdog_timeout': -1.0}})
+    bad = subprocess.run(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert bad.returncode != 0
+    assert 'watchdog_timeout must be >= 0.0001, got -1' in bad.stderr + bad.stdout

@@ -1,0 +1,38 @@
+"""fsm-ctl's value parsing (what `ros2 param set` does with YAML, plus numbers YAML 1.1 misses)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fsm_bringup.ctl import _coerce
+
+
+@pytest.mark.parametrize(
+    ('text', 'current', 'expected'),
+    [
+        ('1e9', 1.0, 1e9),  # YAML 1.1 reads this as a string
+        ('2', 1.0, 2.0),  # an int given for a double parameter
+        ('-0.5', 1.0, -0.5),
+        ('1e400', 1.0, math.inf),  # reaches the node, which rejects it with its reason
+        ('true', False, True),
+        ('arc', 'pid', 'arc'),
+        ('5', 'pid', '5'),  # a string parameter keeps the text
+        ('3', 1, 3),
+        ('[1, 2]', [0.5], [1.0, 2.0]),
+    ],
+)
+def test_values_take_the_type_of_the_parameter(text: str, current: object, expected: object):
+    got = _coerce(text, current)
+    assert got == expected
+    assert type(got) is type(expected)
+
+
+def test_nan_becomes_a_double_for_the_node_to_reject() -> None:
+    assert math.isnan(_coerce('nan', 1.0))
+
+
+def test_a_bool_parameter_takes_only_true_or_false() -> None:
+    with pytest.raises(ValueError, match='true/false'):
+        _coerce('1', True)
