@@ -118,7 +118,7 @@ class Graph:
         first = [c for c in self.children if c.name not in LAST_TO_STOP]
         last = [c for c in self.children if c.name in LAST_TO_STOP]
         t0 = time.monotonic()
-        self._stop_group(first, t0 + 0.45 * timeout)
+        self._stop_group(first, t0 + 0.55 * timeout)  # their ack wait (runtime.ACK_WAIT_S) fits
         self._stop_group(last, t0 + timeout)
         for c in self.children:
             if c.handle is not None:

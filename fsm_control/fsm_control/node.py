@@ -27,6 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
+from fsm_control.base import MEASUREMENT_LIMIT
 from fsm_msgs_py import cdr, convert, qos, runtime, topics
 from fsm_msgs_py.errors import ContractError
 from fsm_msgs_py.units import ACTUATOR_FRAME
@@ -101,6 +102,17 @@ def _to_updates(values: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _node_supports(config: ControllerConfig) -> str | None:
+    """Why this node cannot run `config` although the core accepts it (None if it can)."""
+    if config.loop.velocity.source == 'measured':
+        # The contract carries no velocity topic; the law would fail on its first step.
+        return (
+            "velocity.source 'measured' needs a velocity sensor signal, which this node does "
+            "not receive (measured carries the angle only): use 'difference'"
+        )
+    return None
+
+
 class ControllerNode(Node):
     """The switchable FSM controller."""
 
@@ -113,6 +125,9 @@ class ControllerNode(Node):
         except ConfigError as exc:
             msg = f'invalid controller parameters: {exc}'
             raise SystemExit(msg) from exc
+        if reason := _node_supports(self.config):
+            msg = f'invalid controller parameters: {reason}'
+            raise SystemExit(msg)
         self.watchdog_timeout = float(values['watchdog_timeout'])
         self.state_every = int(values['state_every'])
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
@@ -157,11 +172,13 @@ class ControllerNode(Node):
         self.repeats = 0
         self.watchdog_trips = 0
         self.tripped = False
-        self.last_valid = time.monotonic()
+        self.last_valid = np.full(2, time.monotonic())  # per axis
+        self.faults = 0
+        self.fault: str | None = None
         self.compute = runtime.IntervalStats()
         self.period = runtime.IntervalStats()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(max(self.watchdog_timeout / 5.0, 1e-3), self._watchdog, clock=steady)
+        self._wd_timer: Any = None
+        self._start_watchdog_timer()
         self.diag = runtime.Diagnostics(
             self, name=f'{self.get_fully_qualified_name()}', collect=self._diagnostics
         )
@@ -170,6 +187,14 @@ class ControllerNode(Node):
             f'controller ready: mode {self.config.mode}, {1 / self.config.loop.dt:g} Hz, '
             f'limit +-{self.config.loop.command_limit:g} V, watchdog {self.watchdog_timeout * 1e3:g} ms'
         )
+
+    def _start_watchdog_timer(self) -> None:
+        """(Re)create the check timer: its period follows `watchdog_timeout` (a fifth of it)."""
+        if self._wd_timer is not None:
+            self.destroy_timer(self._wd_timer)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = max(self.watchdog_timeout / 5.0, 1e-3)
+        self._wd_timer = self.create_timer(period, self._watchdog, clock=steady)
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -182,8 +207,11 @@ class ControllerNode(Node):
                 new = base.with_updates(core) if core else base
             except ConfigError as exc:
                 return str(exc)
+            if reason := _node_supports(new):
+                return reason
             if 'watchdog_timeout' in local:
                 self.watchdog_timeout = float(local['watchdog_timeout'])
+                self._start_watchdog_timer()
             if 'state_every' in local:
                 self.state_every = int(local['state_every'])
             if core:
@@ -233,14 +261,29 @@ class ControllerNode(Node):
         except ContractError:
             self.stale += 1
             return
-        self._apply_pending()
+        # What the law accepts (finite, within MEASUREMENT_LIMIT), per axis: a sensor stuck on
+        # a finite but impossible value must trip the watchdog too, not freeze the command.
+        valid = np.isfinite(y) & (np.abs(y) <= MEASUREMENT_LIMIT)
+        now = time.monotonic()
+        self.last_valid[valid] = now
+        if self.tripped and valid.all():
+            self.tripped = False
+            self.get_logger().info('measurements resumed: watchdog cleared')
         law = self.switcher.law
-        u = self.switcher.step(y, self.reference)
-        if np.isfinite(y).all():
-            self.last_valid = time.monotonic()
-            if self.tripped:
-                self.tripped = False
-                self.get_logger().info('measurements resumed: watchdog cleared')
+        if self.tripped:
+            u = np.zeros(2)  # until every axis is valid again
+        else:
+            try:
+                self._apply_pending()
+                law = self.switcher.law
+                u = self.switcher.step(y, self.reference)
+                self.fault = None
+            except Exception as exc:  # whatever the law raises, 0 V goes out
+                u = np.zeros(2)
+                self.faults += 1
+                if self.fault is None:
+                    self.get_logger().error(f'control law failed, command 0 V: {exc}')
+                self.fault = str(exc)
         out = self.cmd_codec.encode(float(u[0]), float(u[1]), stamp, 'command')
         self.pub_cmd.publish(out)
         self.last_stamp = stamp
@@ -265,7 +308,7 @@ class ControllerNode(Node):
         self.period.tick(t0)
 
     def _watchdog(self) -> None:
-        if self.tripped or time.monotonic() - self.last_valid <= self.watchdog_timeout:
+        if self.tripped or time.monotonic() - self.last_valid.min() <= self.watchdog_timeout:
             return
         if self.samples == 0 and self.last_stamp is None:
             return  # nothing to guard yet: the plant has not started
@@ -288,6 +331,7 @@ class ControllerNode(Node):
             'samples': self.samples,
             'watchdog': 'tripped' if self.tripped else 'ok',
             'watchdog_trips': self.watchdog_trips,
+            'law_faults': self.faults,
             'rejected_inputs': st.rejected_inputs,
             'held_outputs': st.held_outputs,
             'malformed_messages': self.malformed,
@@ -301,6 +345,8 @@ class ControllerNode(Node):
         }
         if self.tripped:
             return runtime.ERROR, 'watchdog: no valid measurement, command 0 V', values
+        if self.fault is not None:
+            return runtime.ERROR, f'control law failed, command 0 V: {self.fault}', values
         if st.rejected_inputs or self.malformed:
             return runtime.WARN, 'rejected inputs (held last good command)', values
         return runtime.OK, f'running {self.config.mode}', values

@@ -8,6 +8,7 @@ cleanup (the recorder closes its bag there).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -28,6 +29,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -274,6 +276,23 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+#: On shutdown, how long a node waits in all for its reliable readers to acknowledge what it
+#: published: a recorder that lags keeps the samples still queued at the writer, and
+#: destroying the writer would drop them. Within fsm-launch's share of its 2-s stop budget.
+#: A node may set its own `ack_wait_s`.
+ACK_WAIT_S = 0.2
+
+
+def _wait_for_acks(node: Node, budget_s: float) -> None:
+    deadline = time.monotonic() + budget_s
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        with contextlib.suppress(Exception):  # best effort: a dead context is no reason to fail
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin until SIGINT/SIGTERM or `rclpy.shutdown()`, clean up, exit 0.
 
@@ -339,6 +358,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
                 except Exception as exc:
                     print(f'{argv[0]}: cleanup failed: {exc}', file=sys.stderr)
                     code = 1
+            _wait_for_acks(node, float(getattr(node, 'ack_wait_s', ACK_WAIT_S)))
             node.destroy_node()
         rclpy.try_shutdown()
         for sig in (signal.SIGINT, signal.SIGTERM):  # rclpy's shutdown may have restored its own

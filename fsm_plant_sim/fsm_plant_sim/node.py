@@ -132,6 +132,7 @@ class PlantNode(Node):
         self.wait_subs = int(values['wait_for_subscribers'])
         self.resend_timeout = float(values['resend_timeout'])
         self.clock_every = int(values['clock_every'])
+        self.clock_k = -1  # the sample of the last /clock published
         try:
             self.config = plant_config_from_params({k: values[k] for k in PLANT_PARAMS})
         except PlantError as exc:
@@ -225,6 +226,7 @@ class PlantNode(Node):
         # sample always comes with /clock, which tells the vibration source where we wait.
         if self.lockstep and (resend or k % self.clock_every == 0):
             self.pub_clock.publish(convert.clock_msg(stamp))
+            self.clock_k = k
         self.current_stamp = stamp
         self.last_progress = time.monotonic()
 
@@ -303,7 +305,12 @@ class PlantNode(Node):
         if self.use_accel:
             a = self.accel.pop(k, None)
             if a is None:
-                return  # wait for the vibration source
+                # Wait for the vibration source. It stays a lead ahead of /clock; with a
+                # /clock sparser than that lead it would wait for us: tell it where we are.
+                if self.clock_k != k:
+                    self.pub_clock.publish(convert.clock_msg(self.current_stamp))
+                    self.clock_k = k
+                return
             d = (self.coupling * a)[None, :]
         else:
             d = None

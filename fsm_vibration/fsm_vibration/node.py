@@ -156,6 +156,10 @@ class VibrationNode(Node):
             raise SystemExit(msg) from exc
         runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
         self.finished = threading.Event()
+        # No ack wait at shutdown (runtime.ACK_WAIT_S): what is still queued lies beyond the
+        # plant's last sample (the source runs a lead ahead), and at its background priority
+        # on a loaded machine the wait would cost it fsm-launch's stop budget.
+        self.ack_wait_s = 0.0
         self.codec = cdr.AccelCodec(BASE_FRAME)
         self.pub = self.create_publisher(
             AccelStamped, topics.BASE_ACCEL.name, qos.publisher_qos(topics.BASE_ACCEL)

@@ -250,3 +250,70 @@ def test_node_level_ranges_are_enforced_on_set_and_at_start(procs, params_file) 
     )
     assert bad.returncode != 0
     assert 'watchdog_timeout must be >= 0.0001, got -1' in bad.stderr + bad.stdout
+
+
+def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listener) -> None:
+    """Finite but beyond MEASUREMENT_LIMIT on one axis: the law holds, the watchdog acts.
+
+    The controller starts with a 10-s watchdog; the 0.2-s one set at run time must take
+    effect at once (the check timer follows it).
+    """
+    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    ctl = procs.start(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '-p',
+            'watchdog_timeout:=10.0',
+        ],
+        name='controller',
+    )
+    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
+    listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
+    ok = _fsm_ctl('set', 'controller', 'watchdog_timeout', '0.2')
+    assert ok.returncode == 0, ok.stderr
+    k = 0
+
+    def send(y: list[float], n: int) -> None:
+        nonlocal k
+        for _ in range(n):
+            pub.publish(array_to_vector3(y, stamp_ns=k * 200000))
+            k += 1
+            time.sleep(0.001)
+
+    send([1e-4, -1e-4], 100)  # a good loop: commands are non-zero
+    listener.wait_for(lambda: len(listener.get('/fsm/command')) >= 100, 20, 'commands')
+    assert any(vector3_to_array(m)[1][1] != 0.0 for m in listener.get('/fsm/command'))
+    t_stuck = time.monotonic()
+    while not any(level == 2 for level, _, _ in _controller_diag(listener)):
+        send([1e-4, 5.0], 20)  # axis y stuck at 5 rad (finite, impossible)
+        assert time.monotonic() - t_stuck < 1.0, 'the watchdog did not trip within 1 s'
+    _level, message, values = next(d for d in _controller_diag(listener) if d[0] == 2)
+    assert 'watchdog' in message
+    assert values['watchdog'] == 'tripped'
+    send([1e-4, 5.0], 50)
+    k_trip = k
+    listener.wait_for(lambda: len(listener.get('/fsm/command')) >= k - 1, 10, 'commands')
+    after = [
+        vector3_to_array(m)[1]
+        for m in listener.get('/fsm/command')
+        if time_to_ns(m.header.stamp) >= (k_trip - 50) * 200000
+    ]
+    assert len(after) >= 50
+    assert all(np.all(u == 0.0) for u in after), 'tripped: 0 V on every axis'
+    t_ok = time.monotonic()  # the sensor recovers, so does the loop (keep it fed: 0.2 s)
+    while _controller_diag(listener)[-1][2]['watchdog'] != 'ok':
+        send([1e-4, -1e-4], 20)
+        assert time.monotonic() - t_ok < 10.0, 'the watchdog did not clear'
+    last = listener.get('/fsm/command')[-1]
+    assert np.any(vector3_to_array(last)[1] != 0.0)
+    # a velocity-sensor law cannot run here: rejected with the reason, nothing changes
+    bad = _fsm_ctl('set', 'controller', 'velocity.source', 'measured')
+    assert bad.returncode == 1
+    assert 'needs a velocity sensor signal' in bad.stderr
+    assert _fsm_ctl('get', 'controller', 'velocity.source').stdout.strip() == 'difference'
+    assert ctl.poll() is None
+    assert procs.stop(ctl) == 0
