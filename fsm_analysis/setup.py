@@ -24,8 +24,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'analysis = fsm_analysis.node:main',
-            'replay = fsm_analysis.replay_node:main',
+            'analysis = fsm_msgs_py.entry:analysis',
+            'replay = fsm_msgs_py.entry:replay',
             'experiment = fsm_analysis.cli.experiment:main',
             'analyze = fsm_analysis.cli.analyze:main',
             'bag = fsm_analysis.cli.bag:main',

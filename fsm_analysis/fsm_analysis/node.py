@@ -280,7 +280,7 @@ class AnalysisNode(Node):
 
     def __init__(self) -> None:
         super().__init__('analysis', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, PARAMS)
+        values = runtime.declare(self, PARAMS, checked=PARAMS)
         try:
             self.settings = RecorderSettings(
                 output=str(values['output']),

@@ -266,8 +266,16 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(message)
 
 
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        msg = f'not a number: {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+
+
 def _nonneg(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value >= 0:
         msg = f'must be >= 0, got {text}'
         raise argparse.ArgumentTypeError(msg)
@@ -275,7 +283,7 @@ def _nonneg(text: str) -> float:
 
 
 def _positive(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value > 0:
         msg = f'must be > 0, got {text}'
         raise argparse.ArgumentTypeError(msg)

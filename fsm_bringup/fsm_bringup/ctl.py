@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -27,6 +28,11 @@ def _value_of(pv: Any) -> Any:
     from rclpy.parameter import parameter_value_to_python
 
     return parameter_value_to_python(pv)
+
+
+#: rcl_interfaces ParameterType of the arrays -> the empty value of that type. An array
+#: declared without a value (e.g. `resonance_hz`) reads back as NOT_SET.
+ARRAY_TYPES: dict[int, list[Any]] = {5: [], 6: [], 7: [], 8: [], 9: []}
 
 
 def _coerce(text: str, current: Any) -> Any:
@@ -45,7 +51,9 @@ def _coerce(text: str, current: Any) -> Any:
         with contextlib.suppress(ValueError):
             return float(text)
     if isinstance(current, list) and isinstance(value, list):
-        if current and isinstance(current[0], float):
+        numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        # an unset array (current []) is taken as the suite's arrays are: doubles
+        if (current and isinstance(current[0], float)) or (not current and numbers):
             return [float(v) for v in value]
         return value
     if isinstance(current, str) and not isinstance(value, str):
@@ -56,19 +64,25 @@ def _coerce(text: str, current: Any) -> Any:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
     p = argparse.ArgumentParser(prog='fsm-ctl', description=__doc__.split('\n\n')[0])
+    # The options are accepted before and after the sub-command (`fsm-ctl mode arc --timeout 2`).
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument('--namespace', default=argparse.SUPPRESS)
+    common.add_argument(
+        '--timeout', type=float, default=argparse.SUPPRESS, help='seconds to wait for the node'
+    )
     p.add_argument('--namespace', default='/fsm')
     p.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the node')
     sub = p.add_subparsers(dest='cmd', required=True)
-    m = sub.add_parser('mode', help='switch the controller law')
+    m = sub.add_parser('mode', help='switch the controller law', parents=[common])
     m.add_argument('mode')
-    g = sub.add_parser('get')
+    g = sub.add_parser('get', parents=[common])
     g.add_argument('node')
     g.add_argument('param')
-    s = sub.add_parser('set')
+    s = sub.add_parser('set', parents=[common])
     s.add_argument('node')
     s.add_argument('param')
     s.add_argument('value')
-    ls = sub.add_parser('list')
+    ls = sub.add_parser('list', parents=[common])
     ls.add_argument('node')
     args = p.parse_args(argv)
 
@@ -104,18 +118,28 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise SystemExit(EXIT_UNREACHABLE)
             return future.result()
 
+        def current_of(name: str) -> tuple[bool, Any]:
+            """(exists, value); a declared parameter without a value (an empty array) is []."""
+            got = call(client.get_parameters([name])).values
+            if got and got[0].type != 0:
+                return True, _value_of(got[0])
+            desc = call(client.describe_parameters([name])).descriptors
+            if desc and desc[0].type in ARRAY_TYPES:
+                return True, ARRAY_TYPES[desc[0].type]
+            return False, None
+
         if args.cmd == 'list':
             res = call(client.list_parameters([], 0))
-            names = sorted(res.result.names)
-            values = call(client.get_parameters(names)).values
-            for n, v in zip(names, values, strict=True):
-                print(f'{n}: {_value_of(v)!r}')
+            try:
+                for n in sorted(res.result.names):
+                    print(f'{n}: {current_of(n)[1]!r}', flush=True)
+            except BrokenPipeError:  # `fsm-ctl list NODE | head`: the reader left
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 0
-        got = call(client.get_parameters([param])).values
-        if not got or got[0].type == 0:
+        exists, current = current_of(param)
+        if not exists:
             print(f'fsm-ctl: {target} has no parameter {param!r}', file=sys.stderr)
             return EXIT_REJECTED
-        current = _value_of(got[0])
         if args.cmd == 'get':
             print(current)
             return 0

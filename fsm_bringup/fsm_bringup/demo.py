@@ -261,6 +261,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     plan = QUICK if args.quick else FULL
     out = _out_dir(args.out)
+    # Refuse before anything is written: an earlier run's bag, logs and report stay intact.
+    taken = [n for n in ('bag', 'logs', 'report.md') if (out / n).exists()]
+    if taken:
+        print(
+            f'fsm-demo: {out} already holds a run ({", ".join(taken)}); choose a new --out',
+            file=sys.stderr,
+        )
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     print(

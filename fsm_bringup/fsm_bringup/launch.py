@@ -14,18 +14,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
 from fsm_bringup.params import merge, node_params, read_ros_yaml, to_ros_yaml
+from fsm_msgs_py import entry
 
 EXECUTABLES = {
     'plant_sim': 'fsm-plant-sim',
@@ -96,6 +98,10 @@ class Graph:
         def lower_priority() -> None:  # runs in the child before exec
             if nice:
                 os.nice(nice)
+            # A Ctrl-C before the interpreter can handle it would kill the child (-2). The mask
+            # survives exec; fsm_msgs_py.entry unblocks once its handlers are in place, and
+            # the signal, kept pending, then ends the start-up cleanly.
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
         proc = subprocess.Popen(
             argv, stdout=handle, stderr=subprocess.STDOUT, env=env, preexec_fn=lower_priority
@@ -182,7 +188,10 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
     scenario = load_scenario(args.scenario)
     per_node = node_params(scenario, mode=args.mode, time_mode=args.time_mode or 'lockstep')
     if args.params is not None:
-        per_node = merge(per_node, read_ros_yaml(args.params))
+        user = read_ros_yaml(args.params)
+        for line in params_warnings(user):
+            print(f'fsm-launch: warning: {args.params}: {line}', file=sys.stderr)
+        per_node = merge(per_node, user)
     if args.mode is not None:
         per_node['controller']['mode'] = args.mode
     if args.time_mode is not None:
@@ -199,6 +208,42 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
     log_dir = args.log_dir or Path('runs') / f'{stamp}-launch'
     log_dir.mkdir(parents=True, exist_ok=True)
     return per_node, log_dir
+
+
+#: Parameters every rclpy node has (not in the suite's tables).
+_ROS_PARAMS = ('use_sim_time', 'start_type_description_service', 'qos_overrides.')
+
+
+def params_warnings(user: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """What in a user's parameter file no node will use: a misspelt node or parameter is
+    otherwise ignored in silence (ROS nodes skip overrides they do not declare)."""
+    from fsm_bringup.paramdoc import node_specs
+
+    known = {node: {s.name for s in specs} for node, specs in node_specs().items()}
+    out = []
+    for node, params in user.items():
+        if node in ('*', '**'):
+            continue
+        if node not in known:
+            out.append(
+                f'no node {node!r} in the graph (nodes: {", ".join(sorted(known))}); ignored'
+            )
+            continue
+        for name in params:
+            if name not in known[node] and not name.startswith(_ROS_PARAMS):
+                close = difflib.get_close_matches(name, known[node], n=1)
+                hint = f' (did you mean {close[0]!r}?)' if close else ''
+                out.append(f'{node} has no parameter {name!r}{hint}; ignored')
+    return out
+
+
+def _why(child: Child) -> str:
+    """The last line a node wrote (its reason for leaving), for the launcher's summary."""
+    try:
+        lines = [ln for ln in Path(child.log).read_text(errors='replace').splitlines() if ln]
+    except OSError:
+        return ''
+    return f': {lines[-1].strip()}' if lines else ''
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -220,6 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    if entry.stop_requested():  # Ctrl-C during start-up: nothing is started
+        return 0
     lockstep = per_node['plant_sim'].get('time_mode', 'lockstep') == 'lockstep'
     names = ['controller', 'plant_sim']
     if per_node['plant_sim'].get('disturbance', 'base_accel') != 'none':
@@ -255,6 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if exited:
             c = exited[0]
             reason = f'{c.name} exited with code {c.proc.returncode}'
+            if c.proc.returncode != 0:
+                reason += _why(c)
             break
         time.sleep(0.02)
     codes = graph.stop()

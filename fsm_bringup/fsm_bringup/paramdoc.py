@@ -40,13 +40,26 @@ def _table(specs: list[ParamSpec]) -> list[str]:
     return rows
 
 
-def render() -> str:
-    """The Markdown reference."""
+def node_specs() -> dict[str, list[ParamSpec]]:
+    """Node name -> the parameters it declares (what the launcher checks a params file by)."""
+    from fsm_analysis.node import PARAMS as ANALYSIS_PARAMS
     from fsm_control import ControllerConfig
     from fsm_control.node import NODE_PARAMS as CTL_NODE
     from fsm_control.node import controller_specs
     from fsm_plant_sim.node import _specs as plant_specs
     from fsm_vibration.node import _specs as vibration_specs
+
+    return {
+        'controller': [*controller_specs(ControllerConfig()), *CTL_NODE],
+        'plant_sim': plant_specs(),
+        'vibration': vibration_specs(),
+        'analysis': list(ANALYSIS_PARAMS),
+    }
+
+
+def render() -> str:
+    """The Markdown reference."""
+    specs = node_specs()
 
     out = [
         '# Node parameters',
@@ -61,19 +74,17 @@ def render() -> str:
         'Every field of the controller configuration; each registered law adds its own `<mode>.*`',
         'section. Changes (including `mode`) take effect bumplessly from the next sample.',
         '',
-        *_table([*controller_specs(ControllerConfig()), *CTL_NODE]),
+        *_table(specs['controller']),
         '',
         '## /fsm/plant_sim',
         '',
-        *_table(plant_specs()),
+        *_table(specs['plant_sim']),
         '',
         '## /fsm/vibration',
         '',
-        *_table(vibration_specs()),
+        *_table(specs['vibration']),
     ]
-    from fsm_analysis.node import PARAMS as ANALYSIS_PARAMS
-
-    out += ['', '## /fsm/analysis', '', *_table(list(ANALYSIS_PARAMS))]
+    out += ['', '## /fsm/analysis', '', *_table(specs['analysis'])]
     return '\n'.join(out) + '\n'
 
 

@@ -68,7 +68,14 @@ def to_ros_yaml(per_node: Mapping[str, Mapping[str, Any]], namespace: str) -> st
 
 def read_ros_yaml(path: Path) -> dict[str, dict[str, Any]]:
     """A user parameter file -> node name (last path element, or '*' for wildcards) -> params."""
-    data = yaml.safe_load(path.read_text()) or {}
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark else ''
+        problem = getattr(exc, 'problem', None) or type(exc).__name__
+        msg = f'{path}: not valid YAML{where}: {problem}'
+        raise ValueError(msg) from None
     if not isinstance(data, dict):
         msg = f'{path}: a ROS parameter file is a mapping of node names'
         raise ValueError(msg)

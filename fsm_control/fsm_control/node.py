@@ -119,7 +119,7 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__('controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
         base = ControllerConfig()
-        values = runtime.declare(self, [*controller_specs(base), *NODE_PARAMS])
+        values = runtime.declare(self, [*controller_specs(base), *NODE_PARAMS], checked=NODE_PARAMS)
         try:
             self.config = base.with_updates(_to_updates(values))
         except ConfigError as exc:

@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from fsm_msgs_py import qos
+from fsm_msgs_py import entry, qos
 from fsm_msgs_py.topics import DIAGNOSTICS
 
 # diagnostic_msgs levels as plain ints (the message constants are bytes)
@@ -110,11 +110,16 @@ def check_value(spec: ParamSpec, value: Any) -> str | None:
     return None
 
 
-def declare(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+def declare(
+    node: Node, specs: Iterable[ParamSpec], *, checked: Iterable[ParamSpec] = ()
+) -> dict[str, Any]:
     """Declare every parameter; returns name -> value (overrides from --params-file applied).
 
-    A value outside its spec's range or choices ends the node (SystemExit with the reason).
+    A value of a `checked` spec (the node's own parameters, as in `on_set_parameters`)
+    outside its range or choices ends the node (SystemExit with the reason); the others are
+    for the node's core config to validate, with its own reasons.
     """
+    check = {s.name for s in checked}
     values: dict[str, Any] = {}
     for spec in specs:
         value = _ros_value(spec.default)
@@ -125,7 +130,7 @@ def declare(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         got = from_ros(param.value)
         # An empty array parameter reads back as None (no value yet): keep it an empty list.
         values[spec.name] = [] if got is None and isinstance(value, list) else got
-        reason = check_value(spec, values[spec.name])
+        reason = check_value(spec, values[spec.name]) if spec.name in check else None
         if reason:
             msg = f'invalid parameter: {reason}'
             raise SystemExit(msg)
@@ -300,7 +305,12 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     `finished` (a threading.Event; when set the node leaves on its own).
     """
     argv = list(sys.argv if args is None else args)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # a missing or unparsable --params-file, a bad remap
+        text = ' '.join(str(exc).split())
+        print(f'{argv[0]}: cannot start ROS: {text}', file=sys.stderr)
+        return 2
     stop = threading.Event()
 
     def handler(signum: int, frame: Any) -> None:
@@ -308,6 +318,9 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    if entry.stop_requested():  # Ctrl-C while the node was still importing: do not start
+        rclpy.try_shutdown()
+        return 0
     node = None
     code = 0
     try:

@@ -120,7 +120,7 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__('plant_sim', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, _specs())
+        values = runtime.declare(self, _specs(), checked=NODE_PARAMS)
         self.rate = float(values['rate_hz'])
         self.dt = 1.0 / self.rate
         self.lockstep = values['time_mode'] == 'lockstep'

@@ -141,7 +141,7 @@ class VibrationNode(Node):
 
     def __init__(self) -> None:
         super().__init__('vibration', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, _specs())
+        values = runtime.declare(self, _specs(), checked=NODE_PARAMS)
         self.rate = float(values['rate_hz'])
         self.dt = 1.0 / self.rate
         self.lockstep = values['time_mode'] == 'lockstep'

@@ -36,3 +36,9 @@ def test_nan_becomes_a_double_for_the_node_to_reject() -> None:
 def test_a_bool_parameter_takes_only_true_or_false() -> None:
     with pytest.raises(ValueError, match='true/false'):
         _coerce('1', True)
+
+
+def test_an_unset_array_takes_numbers_as_doubles() -> None:
+    assert _coerce('[44, 200.5]', []) == [44.0, 200.5]
+    assert all(type(v) is float for v in _coerce('[44, 200.5]', []))
+    assert _coerce("['a']", []) == ['a']

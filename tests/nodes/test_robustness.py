@@ -317,3 +317,32 @@ def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listene
     assert _fsm_ctl('get', 'controller', 'velocity.source').stdout.strip() == 'difference'
     assert ctl.poll() is None
     assert procs.stop(ctl) == 0
+
+
+@pytest.mark.parametrize('delay', [0.2, 0.7, 1.5])
+def test_ctrl_c_during_start_up_is_clean(tmp_path: Path, procs, delay: float) -> None:
+    """A terminal's Ctrl-C reaches the launcher and its nodes while they are still importing.
+
+    Whenever it comes, every process leaves with exit code 0 and no traceback.
+    """
+    logs = tmp_path / 'logs'
+    launch = procs.start(
+        [str(BIN / 'fsm-launch'), '--log-dir', str(logs), '--record', str(tmp_path / 'bag')],
+        name='launch',
+    )
+    time.sleep(delay)
+    # the whole process group, as a terminal does
+    os.killpg(launch.pid, signal.SIGINT)
+    code = launch.wait(timeout=30)
+    out = procs.output(launch)
+    node_logs = {p.name: p.read_text() for p in logs.glob('*.log')} if logs.exists() else {}
+    assert code == 0, f'{out}\n{node_logs}'
+
+    for text in node_logs.values():
+        assert 'Traceback' not in text, text
+    if 'stopped' in out:  # nodes had been started: each left with 0
+        codes = out.split('stopped', 1)[1]
+        assert '(-' not in codes, out
+        assert '(1)' not in codes, out
+        assert '(2)' not in codes, out
+    assert 'Traceback' not in out

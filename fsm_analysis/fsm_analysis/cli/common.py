@@ -53,6 +53,11 @@ def run_main(
     except AnalysisError as exc:
         error(prog, str(exc))
         return EXIT_ERROR
+    except BrokenPipeError:
+        # The reader left (`fsm-bag info BAG | head`): not a failure. Point stdout at
+        # /dev/null so the interpreter's final flush does not complain either.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except OSError as exc:
         where = f' {exc.filename}' if exc.filename else ''
         error(prog, f'{exc.strerror or exc}{where}')

@@ -1,0 +1,96 @@
+"""Console entry points of the nodes: SIGINT/SIGTERM are caught from the first line.
+
+Importing a node (numpy, scipy, rclpy) takes about a second. A Ctrl-C in that window, which
+a terminal sends to the launcher and every node alike, would otherwise be a KeyboardInterrupt
+traceback and a non-zero exit. Here the import is abandoned and the process leaves with exit
+code 0; a signal after the import but before the node's own handlers is remembered
+(`runtime.run` checks `stop_requested`). Only the standard library is imported before the
+handlers are in place.
+"""
+
+from __future__ import annotations
+
+import signal
+from importlib import import_module
+from typing import Any
+
+_stopped = False
+_importing = False
+
+
+class _Stop(BaseException):
+    """Raised by the handler while the node is still importing: nothing to clean up yet."""
+
+
+def _remember(signum: int, frame: Any) -> None:
+    global _stopped
+    _stopped = True
+    if _importing:  # leave at once: the launcher's stop budget is shorter than an import
+        raise _Stop
+
+
+def stop_requested() -> bool:
+    """A SIGINT/SIGTERM arrived before the node's own handlers were installed."""
+    return _stopped
+
+
+def _run(target: str) -> int:
+    global _importing
+    _importing = True
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _remember)
+    module, func = target.split(':')
+    try:
+        # fsm-launch starts its nodes with these blocked (see launch.Graph.start): what came
+        # during the interpreter's start-up is delivered now, to the handler above.
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+        main = getattr(import_module(module), func)
+    except BaseException:
+        # _Stop itself, or what an extension module made of it (numpy turns it into an
+        # ImportError): after a stop request any failure of the import is that request.
+        if _stopped:
+            return _leave()
+        raise
+    finally:
+        _importing = False
+    if _stopped:
+        return _leave()
+    return int(main())
+
+
+def _leave() -> int:
+    # Ignore what follows (the launcher repeats its SIGINT): Python's finalization resets a
+    # Python-level handler to the default, and a signal then would kill the process (-2).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    return 0
+
+
+def plant_sim() -> int:
+    """`fsm-plant-sim`, `ros2 run fsm_plant_sim plant_sim`."""
+    return _run('fsm_plant_sim.node:main')
+
+
+def vibration() -> int:
+    """`fsm-vibration`, `ros2 run fsm_vibration vibration_source`."""
+    return _run('fsm_vibration.node:main')
+
+
+def controller() -> int:
+    """`fsm-controller`, `ros2 run fsm_control controller`."""
+    return _run('fsm_control.node:main')
+
+
+def analysis() -> int:
+    """`fsm-analysis-node`, `ros2 run fsm_analysis analysis`."""
+    return _run('fsm_analysis.node:main')
+
+
+def replay() -> int:
+    """`fsm-replay`, `ros2 run fsm_analysis replay`."""
+    return _run('fsm_analysis.replay_node:main')
+
+
+def launch() -> int:
+    """`fsm-launch`, `ros2 run fsm_bringup launch` (checks `stop_requested` itself)."""
+    return _run('fsm_bringup.launch:main')
