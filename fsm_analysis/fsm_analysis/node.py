@@ -266,6 +266,8 @@ class _Watch:
     #: Recorded stamped topic: messages since the last gap count (their stamps are read then).
     stamps: list[bytes] | None = None
     gaps: GapCounter | None = None
+    #: A latched topic has delivered its sample (see _check_gate).
+    seen: bool = False
 
 
 def _contract_spec(name: str, namespace: str) -> topics.TopicSpec | None:
@@ -435,6 +437,9 @@ class AnalysisNode(Node):
                 self.get_logger().info(f'subscribed {w.name} (deferred until the plant runs)')
         self.deferred = []
 
+    def _is_latched_contract(self, w: _Watch) -> bool:
+        return w.contract and _contract_spec(w.name, self.get_namespace()) is topics.CONTROLLER_MODE
+
     def _check_gate(self) -> None:
         """Subscribe the gate topic once the others hear every publisher the graph shows.
 
@@ -464,6 +469,14 @@ class AnalysisNode(Node):
             o.name
             for o, c in zip(others, counts, strict=True)
             if o.sub is not None and c > o.sub.get_publisher_count()
+        ]
+        # Matched here does not mean matched at the writer: the controller may not yet know
+        # our readers, and what it sends before that is lost to us (its first commands). Its
+        # latched `controller/mode` arriving shows it does (it learnt our readers in order).
+        pending += [
+            o.name
+            for o, c in zip(others, counts, strict=True)
+            if c > 0 and not o.seen and self._is_latched_contract(o)
         ]
         settled = not pending and now - self.gate_stable_since >= GATE_STABLE_S
         if not settled and now - self.gate_seen < self.gate_timeout:
@@ -508,13 +521,19 @@ class AnalysisNode(Node):
         # No message_lost callback: with the EventsExecutor it deadlocks under heavy loss
         # (fsm_analysis.recording); losses are inferred from the stamps instead.
         events = SubscriptionEventCallbacks(incompatible_qos=on_incompatible)
-        latched = (
-            w.contract and _contract_spec(w.name, self.get_namespace()) is topics.CONTROLLER_MODE
-        )
+        latched = self._is_latched_contract(w)
+        callback = self._callback(w)
+        if latched:
+            inner = callback
+
+            def callback(data: bytes) -> None:
+                w.seen = True
+                inner(data)
+
         w.sub = self.create_subscription(
             cls,
             w.name,
-            self._callback(w),
+            callback,
             self._qos(request, latched=latched),
             raw=True,
             event_callbacks=events,

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from fsm_analysis.engine import simulate, vibration_disturbance
 from fsm_analysis.scenario import load_scenario
@@ -54,6 +55,12 @@ def _start(procs, params: Path, listener=None, nodes=('vibration', 'controller',
                 60,
                 'the publishers of the listened topics',
             )
+            if 'controller' in started:
+                # matched at the controller as well (not only here): its latched mode arrives
+                listener.subscribe('/fsm/controller/mode', String, qos.LATCHED)
+                listener.wait_for(
+                    lambda: listener.get('/fsm/controller/mode'), 60, 'the latched mode'
+                )
         started[n] = procs.start(
             [str(BIN / exe[n]), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)],
             name=n,

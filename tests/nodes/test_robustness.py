@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
+from std_msgs.msg import String
 
 from fsm_msgs_py import qos
 from fsm_msgs_py.convert import array_to_vector3, time_to_ns, vector3_to_array
@@ -109,6 +110,16 @@ def test_watchdog_trips_on_plant_loss_and_recovers(
     assert procs.stop(ctl) == 0
 
 
+def _wait_until_the_controller_hears_us(listener) -> None:
+    """Our command reader matched at the controller too: its latched mode has arrived.
+
+    Matched on our side is not enough; commands sent before the controller learns of our
+    reader never reach it.
+    """
+    listener.subscribe('/fsm/controller/mode', String, qos.LATCHED)
+    listener.wait_for(lambda: listener.get('/fsm/controller/mode'), 30, 'the latched mode')
+
+
 def test_nan_measurements_never_reach_the_command(procs, listener, params_file) -> None:
     listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
     listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
@@ -126,6 +137,7 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
     )
     pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
     listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
+    _wait_until_the_controller_hears_us(listener)
     rng = np.random.default_rng(0)
     bad_values = [math.nan, math.inf, -math.inf, 1e300]
     sent = 0
@@ -273,6 +285,7 @@ def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listene
     )
     pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
     listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
+    _wait_until_the_controller_hears_us(listener)
     ok = _fsm_ctl('set', 'controller', 'watchdog_timeout', '0.2')
     assert ok.returncode == 0, ok.stderr
     k = 0
