@@ -136,7 +136,8 @@ def findings(result: ExperimentResult, *, diagnose: bool = True) -> list[Finding
             out.append(
                 Finding(
                     claim=f'{name} vibration RMS ratio >= 90 % of the paper',
-                    paper=f'{claimed:.2f}',
+                    # the abstract's figure; Table 3's own RMS give 4.83 and 2.53
+                    paper=f'{claimed:.2f} (abstract)',
                     model=f'{value:.2f}',
                     reached=ok,
                     reason=reason,
