@@ -20,7 +20,23 @@ def _fmt(value: Any) -> str:
     return f'`{value}`' if isinstance(value, str) else str(value)
 
 
-def _table(specs: list[ParamSpec]) -> list[str]:
+def _excluded_min(name: str, value: float) -> bool:
+    """Does the controller core refuse `name` at its lower bound (a range '> min')?
+
+    The descriptors carry one bound per side; the core's validation is the authority, so
+    the reference asks it rather than keeping a second list.
+    """
+    from fsm_control import ConfigError, ControllerConfig
+    from fsm_control.node import _to_updates  # parameter names -> config names (rate_hz -> dt)
+
+    try:
+        ControllerConfig().with_updates(_to_updates({name: value}))
+    except ConfigError as exc:  # the bound itself, not a combination (rate_hz 1 vs cutoffs)
+        return f'{name} must be > ' in str(exc)
+    return False
+
+
+def _table(specs: list[ParamSpec], *, core: frozenset[str] = frozenset()) -> list[str]:
     rows = [
         '| parameter | default | unit | range / choices | runtime | description |',
         '|---|---|---|---|---|---|',
@@ -28,7 +44,8 @@ def _table(specs: list[ParamSpec]) -> list[str]:
     for s in specs:
         rng = []
         if s.min is not None:
-            rng.append(f'>= {s.min:g}')
+            strict = s.name in core and _excluded_min(s.name, s.min)
+            rng.append(f'{">" if strict else ">="} {s.min:g}')
         if s.max is not None:
             rng.append(f'<= {s.max:g}')
         if s.choices:
@@ -57,6 +74,13 @@ def node_specs() -> dict[str, list[ParamSpec]]:
     }
 
 
+def _core_names() -> frozenset[str]:
+    from fsm_control import ControllerConfig
+    from fsm_control.node import controller_specs
+
+    return frozenset(s.name for s in controller_specs(ControllerConfig()))
+
+
 def render() -> str:
     """The Markdown reference."""
     specs = node_specs()
@@ -74,7 +98,7 @@ def render() -> str:
         'Every field of the controller configuration; each registered law adds its own `<mode>.*`',
         'section. Changes (including `mode`) take effect bumplessly from the next sample.',
         '',
-        *_table(specs['controller']),
+        *_table(specs['controller'], core=_core_names()),
         '',
         '## /fsm/plant_sim',
         '',
