@@ -29,8 +29,8 @@ from std_msgs.msg import String
 from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
 from fsm_control.base import MEASUREMENT_LIMIT
 from fsm_msgs_py import cdr, convert, qos, runtime, topics
-from fsm_msgs_py.errors import ContractError
-from fsm_msgs_py.units import ACTUATOR_FRAME
+from fsm_msgs_py.errors import ContractError, FrameError
+from fsm_msgs_py.units import ACTUATOR_FRAME, MIRROR_FRAME
 
 NODE_PARAMS = (
     runtime.ParamSpec(
@@ -45,6 +45,15 @@ NODE_PARAMS = (
         name='lossless',
         default=True,
         description='Reliable subscriptions (lock-step); false: sensor-data QoS',
+        read_only=True,
+    ),
+    runtime.ParamSpec(
+        name='measured_frame_id',
+        default=MIRROR_FRAME,
+        description=(
+            'Frame id a measurement must carry (others are dropped and counted: a wrong topic '
+            "wired into measured); '' accepts any"
+        ),
         read_only=True,
     ),
     runtime.ParamSpec(
@@ -91,7 +100,13 @@ def controller_specs(config: ControllerConfig) -> list[runtime.ParamSpec]:
 def _to_updates(values: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name, value in values.items():
-        if name in ('watchdog_timeout', 'lossless', 'state_every', 'use_sim_time'):
+        if name in (
+            'watchdog_timeout',
+            'lossless',
+            'state_every',
+            'measured_frame_id',
+            'use_sim_time',
+        ):
             continue
         if name == 'rate_hz':
             out['dt'] = 1.0 / float(value)
@@ -130,6 +145,8 @@ class ControllerNode(Node):
             raise SystemExit(msg)
         self.watchdog_timeout = float(values['watchdog_timeout'])
         self.state_every = int(values['state_every'])
+        frame = str(values['measured_frame_id'])
+        self.frame = frame.encode() if frame else None
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
         self._pending: ControllerConfig | None = None
         self._lock = threading.Lock()
@@ -167,6 +184,7 @@ class ControllerNode(Node):
         self.last_msg: bytes | None = None
         self.samples = 0
         self.malformed = 0
+        self.wrong_frame = 0
         self.stale = 0
         self.rejected_refs = 0
         self.repeats = 0
@@ -247,7 +265,12 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         try:
             # NaN/Inf pass here on purpose: the law holds its last good command and counts them
-            stamp, x, y_ = cdr.decode_vector3_unchecked(data, 'measured')
+            stamp, x, y_ = cdr.decode_vector3_unchecked(data, 'measured', self.frame)
+        except FrameError as exc:
+            self.wrong_frame += 1
+            if self.wrong_frame == 1:
+                self.get_logger().error(f'dropping measurements: {exc}')
+            return
         except (ContractError, struct.error):
             self.malformed += 1
             return
@@ -335,6 +358,7 @@ class ControllerNode(Node):
             'rejected_inputs': st.rejected_inputs,
             'held_outputs': st.held_outputs,
             'malformed_messages': self.malformed,
+            'wrong_frame_messages': self.wrong_frame,
             'stale_stamps': self.stale,
             'repeated_samples': self.repeats,
             'rejected_references': self.rejected_refs,
@@ -347,7 +371,7 @@ class ControllerNode(Node):
             return runtime.ERROR, 'watchdog: no valid measurement, command 0 V', values
         if self.fault is not None:
             return runtime.ERROR, f'control law failed, command 0 V: {self.fault}', values
-        if st.rejected_inputs or self.malformed:
+        if st.rejected_inputs or self.malformed or self.wrong_frame:
             return runtime.WARN, 'rejected inputs (held last good command)', values
         return runtime.OK, f'running {self.config.mode}', values
 

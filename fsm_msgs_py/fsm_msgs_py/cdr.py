@@ -16,7 +16,7 @@ import math
 import struct
 from typing import Final
 
-from fsm_msgs_py.errors import MessageTypeError, NonFiniteError, StampError
+from fsm_msgs_py.errors import FrameError, MessageTypeError, NonFiniteError, StampError
 from fsm_msgs_py.units import NS_PER_S
 
 _ENCAPSULATION: Final = b'\x00\x01\x00\x00'  # CDR, little endian
@@ -102,9 +102,19 @@ def decode_vector3(data: bytes, what: str = 'vector') -> tuple[int, float, float
     return stamp, x, y
 
 
-def decode_vector3_unchecked(data: bytes, what: str = 'vector') -> tuple[int, float, float]:
-    """As `decode_vector3`, but NaN/Inf values pass (the control law holds and counts them)."""
+def decode_vector3_unchecked(
+    data: bytes, what: str = 'vector', frame: bytes | None = None
+) -> tuple[int, float, float]:
+    """As `decode_vector3`, but NaN/Inf values pass (the control law holds and counts them).
+
+    With `frame` (the encoded frame id), a message in another frame raises FrameError.
+    """
     stamp, off, v3 = _body(data, 3, what)
+    if frame is not None and data[16 : 16 + len(frame) + 1] != frame + b'\x00':
+        end = data.find(b'\x00', 16)
+        got = data[16 : end if end >= 0 else 16].decode(errors='replace')
+        msg = f'{what}: frame {got!r}, expected {frame.decode()!r}'
+        raise FrameError(msg)
     x, y, _ = v3.unpack_from(data, off)
     return stamp, x, y
 

@@ -21,3 +21,7 @@ class StampError(ContractError):
 
 class MessageTypeError(ContractError):
     """A message is not of the type the topic carries."""
+
+
+class FrameError(ContractError):
+    """A message in another frame than the topic's contract (a wrong topic wired in)."""

@@ -12,7 +12,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 from fsm_msgs_py import cdr, convert
-from fsm_msgs_py.errors import MessageTypeError, NonFiniteError, StampError
+from fsm_msgs_py.errors import FrameError, MessageTypeError, NonFiniteError, StampError
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -111,3 +111,13 @@ def test_big_endian_cdr_from_a_second_serializer_decodes(
     )
     data = TS.serialize_cdr(acc, 'geometry_msgs/msg/AccelStamped', little_endian=False)
     assert cdr.decode_accel_xy(bytes(data)) == (stamp, x, y)
+
+
+def test_the_frame_is_checked_when_asked() -> None:
+    data = cdr.Vector3Codec('fsm_mirror').encode(1.0, 2.0, 5)
+    assert cdr.decode_vector3_unchecked(data, 'measured', b'fsm_mirror') == (5, 1.0, 2.0)
+    assert cdr.decode_vector3_unchecked(data, 'measured') == (5, 1.0, 2.0)
+    for other in ('fsm_actuator', 'fsm_mirror2', 'fsm_mirro', ''):
+        wrong = cdr.Vector3Codec(other).encode(1.0, 2.0, 5)
+        with pytest.raises(FrameError, match=f"frame '{other}', expected 'fsm_mirror'"):
+            cdr.decode_vector3_unchecked(wrong, 'measured', b'fsm_mirror')

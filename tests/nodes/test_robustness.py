@@ -146,10 +146,14 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
         if k % 7 == 3:
             y[k % 2] = bad_values[k % 4]
         msg = Vector3Stamped()
+        msg.header.frame_id = 'fsm_mirror'
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 200000, 10**9)
         msg.vector.x, msg.vector.y = float(y[0]), float(y[1])
         pub.publish(msg)
         sent += 1
+        if k % 50 == 10:  # a command fed back as a measurement (wrong wiring): dropped
+            wrong = array_to_vector3([5.0, -5.0], stamp_ns=k * 200000 + 1, frame_id='fsm_actuator')
+            pub.publish(wrong)
         time.sleep(0.001)
     malformed = array_to_vector3([0.0, 0.0], stamp_ns=0)
     malformed.header.stamp.nanosec = 2**32 - 1  # out of range: dropped, counted
@@ -178,6 +182,8 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
     last = _controller_diag(listener)[-1][2]
     assert int(last['rejected_inputs']) == expected
     assert int(last['malformed_messages']) + int(last['stale_stamps']) >= 1
+    assert int(last['wrong_frame_messages']) == 8
+    assert all(time_to_ns(m.header.stamp) % 200000 == 0 for m in cmds)  # none answered
     assert procs.stop(ctl) == 0
 
 
