@@ -58,6 +58,7 @@ from fsm_analysis.recording import (
     compatible,
     header_stamps,
     is_stamped,
+    missing_at_ends,
     subscription_policy,
 )
 from fsm_msgs_py import convert, qos, runtime, topics
@@ -602,6 +603,23 @@ class AnalysisNode(Node):
                 w.stamps.clear()
                 self.recorder.set_missing(w.name, w.gaps.add(header_stamps(batch)))
 
+    def _count_missing_ends(self) -> None:
+        """Samples lost before the first or after the last stamp of a stream (see
+        `missing_at_ends`): logged, and counted with the gaps in the bag's totals."""
+        ref = self.watch.get(self.resolve_topic_name(topics.MEASURED.name))
+        if self.recorder is None or ref is None or ref.gaps is None:
+            return
+        for w in self.watch.values():
+            if w is ref or w.gaps is None:
+                continue
+            head, tail = missing_at_ends(w.gaps, ref.gaps)
+            if head or tail:
+                self.get_logger().warning(
+                    f'{w.name}: {head} samples missing at the start and {tail} at the end '
+                    f'(against {ref.name})'
+                )
+                self.recorder.set_missing(w.name, w.gaps.missing + head + tail)
+
     def _on_incompatible(self, w: _Watch, info: Any) -> None:
         self._warn_once(
             w, 'incompatible', f'{w.name}: a publisher offers an incompatible QoS; re-adapting'
@@ -755,6 +773,7 @@ class AnalysisNode(Node):
         self.closed = True
         if self.recorder is not None:
             self._count_gaps()
+            self._count_missing_ends()
             self.recorder.close()
             self.get_logger().info('bag closed: ' + self.recorder.summary())
 

@@ -146,6 +146,20 @@ def header_stamps(data: Sequence[bytes]) -> NDArray[np.int64]:
     return pairs['sec'].astype(np.int64) * 1_000_000_000 + pairs['nsec'].astype(np.int64)
 
 
+def missing_at_ends(stream: GapCounter, reference: GapCounter) -> tuple[int, int]:
+    """Samples of `stream` missing before its first and after its last stamp, judged against
+    `reference` (the plant's `measured`, every sample of the run) when both run at the same
+    period: a gap counter only sees what lies between the stamps it received. The plant's
+    final state has no command, so one sample at the end is not counted."""
+    p, q = stream.period, reference.period
+    s0, s1, r0, r1 = stream.first, stream.last, reference.first, reference.last
+    if not p or not q or abs(p / q - 1) > 0.01:
+        return 0, 0
+    if s0 is None or s1 is None or r0 is None or r1 is None:
+        return 0, 0
+    return max(0, round((s0 - r0) / q)), max(0, round((r1 - s1) / q) - 1)
+
+
 class GapCounter:
     """Samples missing from a periodic stamped stream, inferred from its header stamps.
 
@@ -160,6 +174,7 @@ class GapCounter:
         self.max_gap_ns = max_gap_ns
         self.min_intervals = min_intervals
         self.period: float | None = None
+        self.first: int | None = None
         self.last: int | None = None
         self.balance = 0
 
@@ -173,6 +188,8 @@ class GapCounter:
         if stamps.size == 0:
             return self.missing
         s = np.asarray(stamps, dtype=np.int64)
+        if self.first is None:
+            self.first = int(s[0])
         if self.last is not None:
             s = np.concatenate([np.array([self.last], dtype=np.int64), s])
         steps = np.diff(s)

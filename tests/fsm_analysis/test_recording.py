@@ -121,3 +121,21 @@ def test_header_stamps_and_stamped_types() -> None:
     assert not is_stamped('std_msgs/msg/String')
     assert not is_stamped('rosgraph_msgs/msg/Clock')
     assert not is_stamped('no_such/msg/Type')
+
+
+def test_missing_at_the_ends_of_a_stream_is_judged_against_measured() -> None:
+    from fsm_analysis.recording import GapCounter, missing_at_ends
+
+    dt = 200_000
+    meas, cmd = GapCounter(), GapCounter()
+    meas.add(np.arange(0, 10_001) * dt)  # samples 0..10000 (the final state included)
+    cmd.add(np.arange(255, 9_990) * dt)  # the first 255 and the last 10 commands lost
+    assert cmd.missing == 0  # between its own stamps nothing is missing
+    assert missing_at_ends(cmd, meas) == (255, 10)
+    whole = GapCounter()
+    whole.add(np.arange(0, 10_000) * dt)  # every command: the final state has none
+    assert missing_at_ends(whole, meas) == (0, 0)
+    sparse = GapCounter()
+    sparse.add(np.arange(100, 5_000, 10) * dt)  # another period (state_every 10): not judged
+    assert missing_at_ends(sparse, meas) == (0, 0)
+    assert missing_at_ends(GapCounter(), meas) == (0, 0)
