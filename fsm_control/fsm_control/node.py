@@ -286,10 +286,15 @@ class ControllerNode(Node):
             return
         # What the law accepts (finite, within MEASUREMENT_LIMIT), per axis: a sensor stuck on
         # a finite but impossible value must trip the watchdog too, not freeze the command.
-        valid = np.isfinite(y) & (np.abs(y) <= MEASUREMENT_LIMIT)
+        # (plain floats: cheaper than numpy on two values, on the 5-kHz path; NaN fails <=)
+        ok_x = abs(x) <= MEASUREMENT_LIMIT
+        ok_y = abs(y_) <= MEASUREMENT_LIMIT
         now = time.monotonic()
-        self.last_valid[valid] = now
-        if self.tripped and valid.all():
+        if ok_x:
+            self.last_valid[0] = now
+        if ok_y:
+            self.last_valid[1] = now
+        if self.tripped and ok_x and ok_y:
             self.tripped = False
             self.get_logger().info('measurements resumed: watchdog cleared')
         law = self.switcher.law
