@@ -30,9 +30,9 @@ def _value_of(pv: Any) -> Any:
     return parameter_value_to_python(pv)
 
 
-#: rcl_interfaces ParameterType of the arrays -> the empty value of that type. An array
-#: declared without a value (e.g. `resonance_hz`) reads back as NOT_SET.
-ARRAY_TYPES: dict[int, list[Any]] = {5: [], 6: [], 7: [], 8: [], 9: []}
+#: rcl_interfaces ParameterType of the arrays (byte .. string). An array declared without a
+#: value (e.g. `resonance_hz`) reads back as NOT_SET; it is shown and typed as [].
+ARRAY_TYPES: frozenset[int] = frozenset({5, 6, 7, 8, 9})
 
 
 def _coerce(text: str, current: Any) -> Any:
@@ -125,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return True, _value_of(got[0])
             desc = call(client.describe_parameters([name])).descriptors
             if desc and desc[0].type in ARRAY_TYPES:
-                return True, ARRAY_TYPES[desc[0].type]
+                return True, []
             return False, None
 
         if args.cmd == 'list':

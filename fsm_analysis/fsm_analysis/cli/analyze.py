@@ -29,7 +29,6 @@ from pathlib import Path
 from fsm_analysis.cli.common import (
     EXIT_OK,
     Parser,
-    error,
     run_main,
 )
 from fsm_analysis.errors import AnalysisError
@@ -113,10 +112,6 @@ def _run(args: argparse.Namespace) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(doc, indent=2) + '\n')
     return EXIT_OK
-
-
-def _error(message: str) -> None:
-    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -20,7 +20,6 @@ from fsm_analysis.cli.common import (
     EXIT_OK,
     Parser,
     UsageError,
-    error,
     run_main,
 )
 
@@ -95,10 +94,6 @@ def _run(args: argparse.Namespace) -> int:
         _print_recovery(report)
         return EXIT_OK
     raise UsageError('a command is required (info, recover)')
-
-
-def _error(message: str) -> None:
-    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

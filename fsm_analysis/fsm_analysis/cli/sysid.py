@@ -28,7 +28,6 @@ from fsm_analysis.cli.common import (
     EXIT_OK,
     Parser,
     UsageError,
-    error,
     run_main,
 )
 from fsm_analysis.errors import SysIdError
@@ -351,10 +350,6 @@ def _run(args: argparse.Namespace) -> int:
         if name not in ('params',):
             print(f'{name}: {path}')
     return EXIT_OK
-
-
-def _error(message: str) -> None:
-    error(PROG, message)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
