@@ -10,9 +10,12 @@ handlers are in place.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
+import sys
 from importlib import import_module
-from typing import Any
+from typing import Any, NoReturn
 
 _stopped = False
 _importing = False
@@ -58,12 +61,17 @@ def _run(target: str) -> int:
     return int(main())
 
 
-def _leave() -> int:
-    # Ignore what follows (the launcher repeats its SIGINT): Python's finalization resets a
-    # Python-level handler to the default, and a signal then would kill the process (-2).
+def _leave() -> NoReturn:
+    # Nothing was started, so there is nothing to clean up: leave without the interpreter's
+    # finalization, which can hang on what the abandoned import left half-made (a CI run saw
+    # a node killed after 1 s) and which resets handlers, so the launcher's repeated SIGINT
+    # would kill the process (-2).
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
-    return 0
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 def plant_sim() -> int:
