@@ -248,7 +248,9 @@ def main() -> int:
     p.add_argument('--seconds', type=float, default=5.0, help='publishing time per rate')
     p.add_argument('--rates', default='1000,5000,20000', help='samples/s (x2 messages)')
     p.add_argument('--no-flood', action='store_true', help='skip the flat-out run')
-    p.add_argument('--minutes', type=float, default=1.0, help='length of the analyzed bag')
+    p.add_argument(
+        '--minutes', type=float, default=1.0, help='length of the analyzed bag (0: skip part 2)'
+    )
     p.add_argument(
         '--publish', nargs=2, type=float, metavar=('RATE', 'SECONDS'), help=argparse.SUPPRESS
     )
@@ -269,15 +271,17 @@ def main() -> int:
                 flush=True,
             )
             runs.append(record_run(rate, args.seconds, work))
-        print('analyzing ...', file=sys.stderr, flush=True)
-        timing = analyze_timing(args.minutes, work)
+        timing: dict[str, Any] | None = None
+        if args.minutes > 0:
+            print('analyzing ...', file=sys.stderr, flush=True)
+            timing = analyze_timing(args.minutes, work)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(
         f'Recorder: measured + command, {args.seconds:g} s per rate, defaults (zstd, 1 s flush + fsync, live analysis)'
     )
     print(
-        f'{"rate [Hz]":>10s} {"achieved":>9s} {"published":>10s} {"recorded":>9s} {"lost":>6s} {"msg/s":>8s} {"bag MB/s":>9s} {"CPU %":>6s}'
+        f'{"rate [Hz]":>10s} {"achieved":>9s} {"published":>10s} {"recorded":>9s} {"lost":>6s} {"reported":>9s} {"msg/s":>8s} {"bag MB/s":>9s} {"CPU %":>6s}'
     )
     for r in runs:
         label = f'{r["target_rate_hz"]:.0f}' if r['target_rate_hz'] else 'flood'
@@ -286,11 +290,13 @@ def main() -> int:
             f'{r["lost"]:6d} {r["recorder_reported_missing"]:9d} {r["messages_per_s"]:8.0f} {r["bag_mb_per_s"]:9.3f} {r["recorder_cpu_percent"]:6.0f}'
         )
     t = timing
-    print(
-        f'\nfsm-analyze, {t["minutes"]:g} min at 5 kHz ({t["messages"]} messages, {t["bag_mb"]:.1f} MB, '
-        f'{t["segments"]} segments): tables {t["analyze_s_per_min"]:.2f} s/min, with figures and '
-        f'report {t["analyze_with_figures_s_per_min"]:.2f} s/min, command line {t["cli_s_per_min"]:.2f} s/min'
-    )
+    if t is not None:
+        print(
+            f'\nfsm-analyze, {t["minutes"]:g} min at 5 kHz ({t["messages"]} messages, {t["bag_mb"]:.1f} MB, '
+            f'{t["segments"]} segments): tables {t["analyze_s_per_min"]:.2f} s/min, with figures '
+            f'and report {t["analyze_with_figures_s_per_min"]:.2f} s/min, command line '
+            f'{t["cli_s_per_min"]:.2f} s/min'
+        )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         doc = {'recorder': runs, 'analyze': timing, 'seconds_per_rate': args.seconds}

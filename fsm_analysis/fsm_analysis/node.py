@@ -397,18 +397,22 @@ class AnalysisNode(Node):
 
     # -- subscriptions ------------------------------------------------------------------------
 
-    def _qos(self, request: tuple[Reliability, Durability], *, latched: bool) -> QoSProfile:
+    def _qos(self, request: tuple[Reliability, Durability]) -> QoSProfile:
+        # Deep for latched topics too: the writer's depth 1 is what makes them latched, and a
+        # reader of depth 1 loses mode changes that arrive while the recorder is behind.
         return QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
-            depth=1 if latched and request[1] == Durability.TRANSIENT_LOCAL else self.depth,
+            depth=self.depth,
             reliability=_RELIABILITY[request[0]],
             durability=_DURABILITY[request[1]],
         )
 
     def _contract_request(self, w: _Watch) -> tuple[Reliability, Durability]:
+        # Streams too are requested transient-local: a writer that matches us late (discovery
+        # is two-sided) then still delivers what it published before (fsm_msgs_py.qos).
         spec = _contract_spec(w.name, self.get_namespace())
-        latched = spec is not None and spec.qos == 'latched'
-        return Reliability.RELIABLE, Durability.TRANSIENT_LOCAL if latched else Durability.VOLATILE
+        durable = spec is not None and spec.qos in ('latched', 'stream')
+        return Reliability.RELIABLE, Durability.TRANSIENT_LOCAL if durable else Durability.VOLATILE
 
     def _gate_tick(self) -> None:
         self._check_gate()
@@ -535,7 +539,7 @@ class AnalysisNode(Node):
             cls,
             w.name,
             callback,
-            self._qos(request, latched=latched),
+            self._qos(request),
             raw=True,
             event_callbacks=events,
         )

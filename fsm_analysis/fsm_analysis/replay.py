@@ -8,6 +8,8 @@
   unless every recorded publisher was best effort, transient-local only if all were, a deep
   KEEP_LAST history (graph info has no depth, recordings store `unknown`/0): up to the
   topic's message count (max 50000), so a fast replay can repair what a subscriber missed.
+  A transient-local topic of unstamped messages is state (`controller/mode`) and replays
+  latched, depth 1; header-stamped ones are sample streams and keep the deep history.
 - `messages`: the bag's messages in log-time order, once or looped. A loop pass k is shifted
   by k * (bag duration + one median message interval): its bag time, and the header stamp of
   stamped messages (their CDR is patched), so time keeps moving forward (a controller rejects
@@ -48,11 +50,14 @@ class ReplayTopic:
     stamped: bool
 
 
-def replay_qos(recorded: Sequence[QosProfile], count: int = 0) -> QosProfile:
+def replay_qos(
+    recorded: Sequence[QosProfile], count: int = 0, *, stamped: bool = False
+) -> QosProfile:
     """The offered profile of a replay publisher (see module docstring).
 
     The history holds up to `count` messages (the topic's, capped at `MAX_DEPTH`), so a fast
-    replay can still repair what a subscriber missed.
+    replay can still repair what a subscriber missed; a transient-local topic keeps only its
+    latest message unless it is `stamped` (a stream of samples).
     """
     best_effort = bool(recorded) and all(p.reliability == Reliability.BEST_EFFORT for p in recorded)
     latched = bool(recorded) and all(p.durability == Durability.TRANSIENT_LOCAL for p in recorded)
@@ -65,7 +70,7 @@ def replay_qos(recorded: Sequence[QosProfile], count: int = 0) -> QosProfile:
     )
     return QosProfile(
         history=History.KEEP_LAST,
-        depth=1 if latched else depth,
+        depth=1 if latched and not stamped else depth,
         reliability=Reliability.BEST_EFFORT if best_effort else Reliability.RELIABLE,
         durability=Durability.TRANSIENT_LOCAL if latched else Durability.VOLATILE,
     )
@@ -117,13 +122,14 @@ def select_topics(
                 f'{name}: serialization {info.serialization_format!r} cannot be replayed (cdr only)'
             )
             raise AnalysisError(msg)
+        stamped = stamped_definition(info.definition)
         out.append(
             ReplayTopic(
                 name=name,
                 msgtype=info.msgtype,
-                qos=replay_qos(info.qos, info.count),
+                qos=replay_qos(info.qos, info.count, stamped=stamped),
                 count=info.count,
-                stamped=stamped_definition(info.definition),
+                stamped=stamped,
             )
         )
     if not out:

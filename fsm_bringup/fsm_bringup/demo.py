@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -49,6 +50,10 @@ class Plan:
 
 
 FULL = Plan(segment_s=3.0, settle_s=0.5)
+#: Longest the recorder may take for what is still in flight at the end, and the loop nodes
+#: for its acknowledgements [s]. Both end as soon as the recorder has everything.
+DRAIN_S = 15.0
+ACK_WAIT_S = 10.0
 QUICK = Plan(segment_s=0.5, settle_s=0.15)
 
 
@@ -147,6 +152,9 @@ def run_graph(
     per_node['vibration']['enabled'] = False
     per_node['controller']['state_every'] = 1
     per_node['analysis']['output'] = str(out / 'bag')
+    # The recorder (niced) can be behind when the run ends: let it take the backlog (draining
+    # stops after 0.1 s without messages) rather than cut the bag's tail.
+    per_node['analysis']['drain_timeout_s'] = DRAIN_S
     logs = out / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     params_file = logs / 'params.yaml'
@@ -158,6 +166,9 @@ def run_graph(
         interrupted['flag'] = True
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # ... and the loop nodes wait for it to acknowledge what they published before they go
+    old_ack = os.environ.get('FSM_ACK_WAIT_S')
+    os.environ['FSM_ACK_WAIT_S'] = f'{ACK_WAIT_S:g}'
     conductor = None
     events: list[dict[str, Any]] = []
     seg_n = round(plan.segment_s * rate)
@@ -234,12 +245,16 @@ def run_graph(
     finally:
         if conductor is not None:
             conductor.close()
-        codes = graph.stop(timeout=5.0)
+        codes = graph.stop(timeout=DRAIN_S + ACK_WAIT_S)
         print(
             'stopped: ' + ', '.join(f'{n} ({c})' for n, c in codes.items()), file=stream, flush=True
         )
         for s, h in old.items():
             signal.signal(s, h)
+        if old_ack is None:
+            os.environ.pop('FSM_ACK_WAIT_S', None)
+        else:
+            os.environ['FSM_ACK_WAIT_S'] = old_ack
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -197,6 +197,15 @@ class ControllerNode(Node):
         self.period = runtime.IntervalStats()
         self._wd_timer: Any = None
         self._start_watchdog_timer()
+        # Whether anyone listens to the state, from the graph, polled off the hot path. Not the
+        # writer's matched count: a recorder's reader can sit in the graph for a second before
+        # the writer has matched it, and the states of that second would never be built (the
+        # transient-local history then hands them over once the match completes).
+        self.state_wanted = False
+        self._poll_state_listeners()
+        self.create_timer(
+            0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.diag = runtime.Diagnostics(
             self, name=f'{self.get_fully_qualified_name()}', collect=self._diagnostics
         )
@@ -204,6 +213,12 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'controller ready: mode {self.config.mode}, {1 / self.config.loop.dt:g} Hz, '
             f'limit +-{self.config.loop.command_limit:g} V, watchdog {self.watchdog_timeout * 1e3:g} ms'
+        )
+
+    def _poll_state_listeners(self) -> None:
+        self.state_wanted = (
+            self.pub_state.get_subscription_count() > 0
+            or self.count_subscribers(topics.CONTROLLER_STATE.name) > 0
         )
 
     def _start_watchdog_timer(self) -> None:
@@ -318,11 +333,7 @@ class ControllerNode(Node):
         self.last_msg = out
         self.samples += 1
         # Only built when someone listens: it is a second message per sample on the hot path.
-        if (
-            self.state_every
-            and self.samples % self.state_every == 0
-            and self.pub_state.get_subscription_count() > 0
-        ):
+        if self.state_every and self.samples % self.state_every == 0 and self.state_wanted:
             state = convert.ControllerState(
                 stamp_ns=stamp,
                 mode=law.mode,

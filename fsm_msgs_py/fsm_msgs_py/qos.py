@@ -1,9 +1,18 @@
 """QoS profiles of the contract.
 
-Per-sample streams are published RELIABLE with a deep KEEP_LAST history: a reliable
-publisher matches both reliable subscribers (the lock-step plant, the recorder, which need
-every sample) and best-effort sensor-data subscribers (a real-time consumer that tolerates
-loss). Subscribers pick with `subscriber_qos(lossless=...)`.
+Per-sample streams are published RELIABLE and TRANSIENT_LOCAL with a deep KEEP_LAST history:
+a reliable publisher matches both reliable subscribers (the lock-step plant, the recorder,
+which need every sample) and best-effort sensor-data subscribers (a real-time consumer that
+tolerates loss). Subscribers pick with `subscriber_qos(lossless=...)`.
+
+Why transient-local: DDS discovery is two-sided, and under load a writer can match a new
+reader a second or more after the reader matched it (measured here: a controller's command
+writer 1.5 s behind the recorder's reader, while another writer of the same node was already
+matched). What a volatile writer publishes in that gap is lost to the reader. A recorder that
+requests TRANSIENT_LOCAL gets the writer's history when the match completes, so a bag holds
+every sample from sample 0 whatever the discovery timing (within `STREAM_DEPTH`). In-loop
+subscribers (controller, plant) request VOLATILE and never see a sample from before they
+joined: stale samples must not reach a control law.
 """
 
 from __future__ import annotations
@@ -30,9 +39,17 @@ STREAM_PUB: Final = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=STREAM_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: In-loop lossless subscribers: reliable, but only what is published after they joined.
+STREAM_SUB_LOSSLESS: Final = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=STREAM_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-STREAM_SUB_LOSSLESS: Final = STREAM_PUB
+#: A recorder's subscribers: the publisher's history too (see the module docstring).
+STREAM_SUB_RECORDER: Final = STREAM_PUB
 STREAM_SUB_SENSOR: Final = qos_profile_sensor_data
 
 LATCHED: Final = QoSProfile(

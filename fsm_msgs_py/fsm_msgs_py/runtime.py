@@ -284,8 +284,21 @@ def make_executor() -> Any:
 #: On shutdown, how long a node waits in all for its reliable readers to acknowledge what it
 #: published: a recorder that lags keeps the samples still queued at the writer, and
 #: destroying the writer would drop them. Within fsm-launch's share of its 2-s stop budget.
-#: A node may set its own `ack_wait_s`.
+#: A node may set its own `ack_wait_s`; `FSM_ACK_WAIT_S` in the environment overrides both
+#: (fsm-demo, whose stop has time, lets a recorder that fell behind take everything).
 ACK_WAIT_S = 0.2
+
+
+def ack_wait_s(node: Node) -> float:
+    """The shutdown ack wait of `node` (see `ACK_WAIT_S`)."""
+    text = os.environ.get('FSM_ACK_WAIT_S', '')
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if math.isfinite(value) and value >= 0:
+        return value
+    return float(getattr(node, 'ack_wait_s', ACK_WAIT_S))
 
 
 def _wait_for_acks(node: Node, budget_s: float) -> None:
@@ -371,7 +384,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
                 except Exception as exc:
                     print(f'{argv[0]}: cleanup failed: {exc}', file=sys.stderr)
                     code = 1
-            _wait_for_acks(node, float(getattr(node, 'ack_wait_s', ACK_WAIT_S)))
+            _wait_for_acks(node, ack_wait_s(node))
             node.destroy_node()
         rclpy.try_shutdown()
         for sig in (signal.SIGINT, signal.SIGTERM):  # rclpy's shutdown may have restored its own

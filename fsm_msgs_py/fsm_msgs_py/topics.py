@@ -14,9 +14,10 @@ DEFAULT_NAMESPACE: Final = '/fsm'
 class TopicSpec:
     """One topic of the contract.
 
-    `qos` names the profile in `fsm_msgs_py.qos`: `stream` for per-sample data (reliable
-    publisher, so both lock-step and sensor-data subscribers can match), `latched` for
-    transient-local state, `events` for ROS's own event topics, `clock` for `/clock`.
+    `qos` names the profile in `fsm_msgs_py.qos`: `stream` for per-sample data (reliable,
+    transient-local publisher with a deep history, so lock-step, sensor-data and recording
+    subscribers can all match), `latched` for transient-local state, `events` for low-rate
+    event topics (ROS's own, the analysis outputs), `clock` for `/clock`.
     """
 
     name: str
@@ -73,12 +74,14 @@ ERROR_STATS: Final = TopicSpec(
     type='std_msgs/msg/Float64MultiArray',
     unit='rad',
     description='Rolling MAX, MEAN, RMS of the error per axis: rows tip, tilt; columns max, mean, rms.',
+    qos='events',
 )
 ERROR_SPECTRUM: Final = TopicSpec(
     name='analysis/error_asd',
     type='std_msgs/msg/Float64MultiArray',
     unit='rad/sqrt(Hz)',
     description='Welch amplitude spectral density of the error: rows frequency (Hz), tip, tilt.',
+    qos='events',
 )
 CLOCK: Final = TopicSpec(
     name='/clock',

@@ -1,12 +1,14 @@
 """Synthetic publisher for the recorder tests: measured + command at a fixed rate.
 
 Usage: python stream_publisher.py RATE_HZ SECONDS [--late TOPIC DELAY_S] [--subscribers N]
+                                 [--linger S]
 
 Sample i goes out on /fsm/measured and /fsm/command (contract QoS) as a Vector3Stamped with
 x = i, y = -i, stamp i / RATE. It starts once both have N subscribers (default 1), prints
 `READY`, then `PUBLISHED <i>` every 0.1 s and `DONE <n>` at the end. With --late, a
 geometry_msgs/PointStamped publisher on TOPIC (best effort, depth 7) appears DELAY_S after
-the start and publishes at 50 Hz (point.x = j), printing `LATE <j>` at the end.
+the start and publishes at 50 Hz (point.x = j), printing `LATE <j>` at the end. After the
+end it stays `--linger` seconds (default 1: the reliable writers deliver) before it leaves.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ def main() -> None:
     p.add_argument('seconds', type=float)
     p.add_argument('--late', nargs=2, metavar=('TOPIC', 'DELAY_S'))
     p.add_argument('--subscribers', type=int, default=1)
+    p.add_argument('--linger', type=float, default=1.0)
     args = p.parse_args()
     rclpy.init()
     node = rclpy.create_node('stream_publisher')
@@ -77,7 +80,7 @@ def main() -> None:
     print(f'DONE {n}', flush=True)
     if args.late:
         print(f'LATE {late_j}', flush=True)
-    time.sleep(1.0)  # let the reliable writers deliver before the participant goes
+    time.sleep(args.linger)  # let the reliable writers deliver before the participant goes
     node.destroy_node()
     rclpy.try_shutdown()
 

@@ -6,9 +6,10 @@ recorder last. That order matters: the vibration source publishes its first bloc
 anyone subscribes to base_accel, so a recorder subscribing first could take it before the
 plant has matched (the plant would then wait forever for sample 0). The recorder's gate
 (measured subscribed last, once every other subscription heard its publishers) makes the
-plant start only when the recorder hears everything, so `measured`, `command`,
-`controller/state` and `/clock` are complete from sample 0; `base_accel` misses the first
-block, which went out before the recorder existed.
+plant start only when the recorder hears everything, and the streams' transient-local
+history hands over what a writer sent before it matched the recorder (discovery is
+two-sided), so `measured`, `command`, `controller/state` and `base_accel` are complete from
+sample 0.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import pytest
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
-from fsm_analysis.bag import open_bag, read_vector3
+from fsm_analysis.bag import open_bag, read_accel, read_vector3
 from fsm_analysis.bag.qos import Reliability
 from fsm_analysis.bag_analysis import analyze_bag, decode_message
 from fsm_analysis.experiment import run_experiment
@@ -85,6 +86,21 @@ def node_argv(exe: str, params: Path, *overrides: str) -> list[str]:
     for o in overrides:
         argv += ['-p', o]
     return argv
+
+
+def _missing(got: set[int], expected: set[int], logs: dict[str, str]) -> str:
+    """What a failed completeness check lacks, with the run's logs (the sets are too long)."""
+    lost = sorted(expected - got)
+    extra = sorted(got - expected)
+    head = (
+        f'{len(lost)} missing (first {lost[:5]}, last {lost[-3:]}), {len(extra)} extra {extra[:5]}'
+    )
+    return '\n'.join([head, *(f'--- {name}\n{text[-4000:]}' for name, text in logs.items())])
+
+
+def read_accel_stamps(bag_path: Path) -> np.ndarray:
+    with open_bag(bag_path) as bag:
+        return read_accel(bag, '/fsm/base_accel').stamp_ns
 
 
 def _ordered(items: list[tuple[int, Any]]) -> list[tuple[int, Any]]:
@@ -212,10 +228,13 @@ def test_no_sample_is_lost_at_5_khz(lockstep) -> None:
             decode_message(d, 'diagnostic_msgs/msg/DiagnosticArray')
             for d in bag.topic_data('/diagnostics')[1]
         ]
-    assert set(measured.stamp_ns.tolist()) == expected
+    got = set(measured.stamp_ns.tolist())
+    assert got == expected, _missing(got, expected, lockstep.logs)
     in_run = {s for s in command.stamp_ns.tolist() if s <= n * DT_NS}  # (+ the watchdog's 0 V)
-    assert in_run == expected
-    assert set(state_stamps) == expected
+    assert in_run == expected, _missing(in_run, expected, lockstep.logs)
+    assert set(state_stamps) == expected, _missing(set(state_stamps), expected, lockstep.logs)
+    accel = set(read_accel_stamps(lockstep.bag).tolist())
+    assert expected <= accel, _missing(accel & expected, expected, lockstep.logs)
     # every message is there once, except samples the plant re-sent (same stamp)
     resends = 0
     for array in diag:
@@ -323,15 +342,13 @@ def test_fsm_launch_record(procs, tmp_path) -> None:
         stamps = read_vector3(b, '/fsm/measured').stamp_ns
         commands = read_vector3(b, '/fsm/command').stamp_ns
         assert b.topics['/fsm/base_accel'].count > 0
-    # gap-free to the last sample. The launcher starts every node at once, so this does not
-    # insist on sample 0 (in rare runs the first sample or so was missing on every topic,
-    # consistent with the plant counting a subscriber that was not the recorder); the strict
-    # from-sample-0 check is test_no_sample_is_lost_at_5_khz, with a controlled start order.
-    unique = np.unique(stamps)
-    assert unique[-1] == 5000 * DT_NS
-    assert np.all(np.diff(unique) == DT_NS)
-    assert unique[0] <= 50 * DT_NS
-    assert set(range(int(unique[0]), 5000 * DT_NS, DT_NS)) <= set(commands.tolist())
+    # from sample 0 to the last, although the launcher starts every node at once
+    logs = {f.stem: f.read_text() for f in sorted((tmp_path / 'logs').glob('*.log'))}
+    unique = set(np.unique(stamps).tolist())
+    expected = set(range(0, 5000 * DT_NS + DT_NS, DT_NS))
+    assert unique == expected, _missing(unique, expected, logs)
+    in_run = {s for s in commands.tolist() if s <= 5000 * DT_NS}
+    assert expected - {5000 * DT_NS} <= in_run, _missing(in_run, expected, logs)
     result = analyze_bag(bag, settle_s=0.2)
     assert [(s.condition, s.mode) for s in result.segments] == [('vibration', 'pid')]
 
@@ -415,6 +432,73 @@ def test_sigkill_loses_at_most_the_last_flush_interval(procs, tmp_path) -> None:
 
 
 # -- discovery, QoS, SIGTERM ----------------------------------------------------------------
+
+
+def test_a_recorder_that_joins_late_gets_the_streams_history_a_loop_subscriber_does_not(
+    procs, tmp_path
+) -> None:
+    """The contract's streams are transient-local (fsm_msgs_py.qos): a recorder that matches a
+    writer after it published still records those samples, while an in-loop (volatile)
+    subscriber that joins then sees none of them: no stale sample reaches a control law."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+
+    from fsm_msgs_py import qos
+
+    n = 1000  # < STREAM_DEPTH
+    pub = procs.start(
+        [sys.executable, str(PUBLISHER), '1000', '1', '--subscribers', '0', '--linger', '60'],
+        name='publisher',
+    )
+    wait_for(lambda: 'DONE' in procs.output(pub) or pub.poll() is not None, 60, 'publisher end')
+    assert f'DONE {n}' in procs.output(pub), procs.output(pub)
+    # all published before anyone subscribed; now a loop subscriber and a recorder join
+    if not rclpy.ok():
+        rclpy.init()
+    node = rclpy.create_node(f'late_loop_{os.getpid()}')
+    seen: list[int] = []
+    node.create_subscription(
+        Vector3Stamped,
+        '/fsm/measured',
+        lambda m: seen.append(int(m.vector.x)),
+        qos.STREAM_SUB_LOSSLESS,
+    )
+    bag = tmp_path / 'bag'
+    rec = procs.start(
+        [
+            str(BIN / 'fsm-analysis-node'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '-p',
+            f'output:={bag}',
+            '-p',
+            'topics:=[measured, command]',
+            '-p',
+            'analysis:=false',
+        ],
+        name='recorder',
+        env=ENV,
+    )
+    try:
+        wait_for(
+            lambda: 'subscribed /fsm/measured' in procs.output(rec) or rec.poll() is not None,
+            60,
+            'the recorder to subscribe measured',
+        )
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        assert node.count_publishers('/fsm/measured') == 1
+    finally:
+        node.destroy_node()
+    assert seen == []
+    assert procs.stop(rec) == 0, procs.output(rec)
+    with open_bag(bag) as b:
+        for topic in ('/fsm/measured', '/fsm/command'):
+            stamps = read_vector3(b, topic).stamp_ns
+            assert sorted(stamps.tolist()) == [i * 1_000_000 for i in range(n)], topic
+    assert procs.stop(pub) in (0, -signal.SIGINT)
 
 
 def test_late_topic_is_discovered_with_its_offered_qos_and_sigterm_closes(procs, tmp_path) -> None:

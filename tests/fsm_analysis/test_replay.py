@@ -108,6 +108,10 @@ def test_replay_qos_follows_the_recording() -> None:
     )
     latched = replay_qos([QosProfile(depth=1, durability=Durability.TRANSIENT_LOCAL)])
     assert (latched.durability, latched.depth) == (Durability.TRANSIENT_LOCAL, 1)
+    # a transient-local stream of samples (the contract's) keeps its history
+    durable = QosProfile(durability=Durability.TRANSIENT_LOCAL)
+    stream = replay_qos([durable, durable], 20_000, stamped=True)
+    assert (stream.durability, stream.depth) == (Durability.TRANSIENT_LOCAL, 20_000)
     assert replay_qos([], 20_000).depth == 20_000
     assert replay_qos([], 10**9).depth == 50_000
 

@@ -301,7 +301,7 @@ def qos_from_rclpy(profile: Any) -> QosProfile:
 _STREAM_DEPTH: Final = 10000
 
 _CONTRACT: Final[dict[str, QosProfile]] = {
-    'stream': QosProfile(depth=_STREAM_DEPTH),
+    'stream': QosProfile(depth=_STREAM_DEPTH, durability=Durability.TRANSIENT_LOCAL),
     'latched': QosProfile(depth=1, durability=Durability.TRANSIENT_LOCAL),
     'events': QosProfile(depth=100),
     'clock': QosProfile(depth=_STREAM_DEPTH),
