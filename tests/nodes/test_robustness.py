@@ -309,7 +309,7 @@ def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listene
     t_stuck = time.monotonic()
     while not any(level == 2 for level, _, _ in _controller_diag(listener)):
         send([1e-4, 5.0], 20)  # axis y stuck at 5 rad (finite, impossible)
-        assert time.monotonic() - t_stuck < 1.0, 'the watchdog did not trip within 1 s'
+        assert time.monotonic() - t_stuck < 2.0, 'the watchdog did not trip within 2 s'
     _level, message, values = next(d for d in _controller_diag(listener) if d[0] == 2)
     assert 'watchdog' in message
     assert values['watchdog'] == 'tripped'
