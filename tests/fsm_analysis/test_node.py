@@ -501,6 +501,61 @@ def test_a_recorder_that_joins_late_gets_the_streams_history_a_loop_subscriber_d
     assert procs.stop(pub) in (0, -signal.SIGINT)
 
 
+def test_a_volatile_third_party_publisher_of_a_stream_is_recorded(procs, tmp_path) -> None:
+    """A gimbal stack publishing `reference` with rclpy's default QoS (reliable, volatile)
+    cannot match the recorder's transient-local request; the recorder re-subscribes to it."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+
+    bag = tmp_path / 'bag'
+    rec = procs.start(
+        [
+            str(BIN / 'fsm-analysis-node'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '-p',
+            f'output:={bag}',
+            '-p',
+            'topics:=[reference]',
+            '-p',
+            'analysis:=false',
+            '-p',
+            'discovery_period_s:=0.1',
+        ],
+        name='recorder',
+        env=ENV,
+    )
+    wait_for(lambda: 'analysis ready' in procs.output(rec) or rec.poll() is not None, 60, 'rec')
+    if not rclpy.ok():
+        rclpy.init()
+    node = rclpy.create_node(f'gimbal_{os.getpid()}')
+    pub = node.create_publisher(Vector3Stamped, '/fsm/reference', 10)
+    sent = 0
+    try:
+        wait_for(
+            lambda: 're-subscribing' in procs.output(rec) or rec.poll() is not None,
+            30,
+            'the recorder to re-subscribe',
+        )
+        wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the recorder to match')
+        msg = Vector3Stamped()
+        msg.header.frame_id = 'fsm_mirror'
+        for i in range(200):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 0, i * 1_000_000
+            pub.publish(msg)
+            sent += 1
+            time.sleep(0.002)
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
+    finally:
+        node.destroy_node()
+    assert procs.stop(rec) == 0, procs.output(rec)
+    assert 'publishers offer reliable/volatile' in procs.output(rec), procs.output(rec)
+    with open_bag(bag) as b:
+        assert b.topics['/fsm/reference'].count == sent
+        assert b.topics['/fsm/reference'].qos[0].durability == 'volatile'
+
+
 def test_late_topic_is_discovered_with_its_offered_qos_and_sigterm_closes(procs, tmp_path) -> None:
     """A topic that appears later, QoS adaptation, splitting, lz4, and SIGTERM."""
     bag = tmp_path / 'late'
