@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -79,9 +80,14 @@ def test_watchdog_trips_on_plant_loss_and_recovers(
         10,
         'an ERROR diagnostic',
     )
-    cmds = listener.get('/fsm/command')[n_before - 1 :]
-    zero = [m for m in cmds if m.vector.x == 0.0 and m.vector.y == 0.0]
-    assert zero, 'the watchdog must command 0 V'
+
+    def zero_commands() -> list[Any]:
+        cmds = listener.get('/fsm/command')[n_before - 1 :]
+        return [m for m in cmds if m.vector.x == 0.0 and m.vector.y == 0.0]
+
+    # the 0 V command goes out just before the diagnostic, on another topic: the listener
+    # may take the two in either order
+    listener.wait_for(lambda: bool(zero_commands()), 5, 'the watchdog to command 0 V')
     _level, message, values = next(d for d in _controller_diag(listener) if d[0] == 2)
     assert 'watchdog' in message
     assert values['watchdog'] == 'tripped'
