@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +25,11 @@ from fsm_vibration import Coupling
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent
 N = 3000  # 0.6 s at 5 kHz: ~10 periods of the slowest closed-loop mode
+
+
+#: The test's listener is a recorder: transient-local, so it has every sample from sample 0
+#: whatever the discovery timing (fsm_msgs_py.qos).
+LISTEN = qos.STREAM_SUB_RECORDER
 
 
 def _graph_params(tmp_path: Path, mode: str, extra: dict[str, dict] | None = None) -> Path:
@@ -47,6 +54,8 @@ def _start(procs, params: Path, listener=None, nodes=('vibration', 'controller',
         'controller': 'fsm-controller',
     }
     started = {}
+    # When the test stops the plant, it waits for the listener's acknowledgements (LISTEN).
+    env = {**os.environ, 'FSM_ACK_WAIT_S': '5'}
     for n in nodes:
         if n == 'plant_sim' and listener is not None:
             others = [t for t in listener.messages if not t.endswith('/measured')]
@@ -64,8 +73,23 @@ def _start(procs, params: Path, listener=None, nodes=('vibration', 'controller',
         started[n] = procs.start(
             [str(BIN / exe[n]), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)],
             name=n,
+            env=env,
         )
     return started
+
+
+def _wait_until_quiet(listener, names: tuple[str, ...], quiet_s: float = 0.5) -> None:
+    """Until the listener's counts of `names` have not changed for `quiet_s` (at most 10 s)."""
+    last: tuple[int, ...] = ()
+    since = time.monotonic()
+    deadline = since + 10.0
+    while time.monotonic() < deadline:
+        counts = tuple(len(listener.get(n)) for n in names)
+        if counts != last:
+            last, since = counts, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.05)
 
 
 def _engine(mode: str, n: int, schedule=()):
@@ -85,8 +109,8 @@ def _engine(mode: str, n: int, schedule=()):
 
 @pytest.mark.parametrize('mode', ['pid', 'arc'])
 def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, mode: str) -> None:
-    listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
-    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
+    listener.subscribe('/fsm/command', Vector3Stamped, LISTEN)
     nodes = _start(procs, _graph_params(tmp_path, mode), listener)
     listener.wait_for(
         lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish its duration'
@@ -113,8 +137,8 @@ def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, m
 def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     tmp_path: Path, procs, listener
 ) -> None:
-    listener.subscribe('/fsm/controller/state', JointState, qos.STREAM_SUB_LOSSLESS)
-    listener.subscribe('/fsm/measured', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/fsm/controller/state', JointState, LISTEN)
+    listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
     nodes = _start(
         # Long enough never to end on its own: the test stops the plant once the switch is
         # seen, so how fast this machine runs fsm-ctl cannot decide whether it happens.
@@ -165,11 +189,18 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     )
     assert got.stdout.strip() == '2'
 
+    counted = {'states': 0, 'arc': 0}
+
     def arc_samples() -> int:
-        return sum(msg_to_state(m).mode == 'arc' for m in listener.get('/fsm/controller/state'))
+        # incremental: decoding every state at each poll would starve the listener's thread
+        new = listener.get('/fsm/controller/state')[counted['states'] :]
+        counted['states'] += len(new)
+        counted['arc'] += sum(msg_to_state(m).mode == 'arc' for m in new)
+        return counted['arc']
 
     listener.wait_for(lambda: arc_samples() > 1000, 120, 'ARC samples after the switch')
     assert procs.stop(nodes['plant_sim']) == 0
+    _wait_until_quiet(listener, ('/fsm/controller/state', '/fsm/measured'))
     states = [msg_to_state(m) for m in listener.get('/fsm/controller/state')]
     modes = [s.mode for s in states]
     assert 'arc' in modes
@@ -181,6 +212,10 @@ def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
         time_to_ns(m.header.stamp): vector3_to_array(m)[1] for m in listener.get('/fsm/measured')
     }
     n = min(len(states), len(meas))  # the plant's final sample may come after its last state
+    lost = [k for k in range(n) if round(k * 1e9 / 5000) not in meas]
+    assert not lost, (
+        f'{len(lost)} samples not heard: {lost[:5]}..{lost[-3:]}; {len(states)} states, {len(meas)} measured, last {max(meas)}'
+    )
     trace = _engine('pid', n, schedule=[(k_switch, 'arc')])
     y_graph = np.array([meas[round(k * 1e9 / 5000)] for k in range(n)])
     assert np.max(np.abs(y_graph - trace.measured[:, 0, :])) <= 1e-9
