@@ -124,7 +124,10 @@ class Graph:
         first = [c for c in self.children if c.name not in LAST_TO_STOP]
         last = [c for c in self.children if c.name in LAST_TO_STOP]
         t0 = time.monotonic()
-        self._stop_group(first, t0 + 0.55 * timeout)  # their ack wait (runtime.ACK_WAIT_S) fits
+        # The loop nodes typically leave in 0.6-0.7 s (their ack wait, runtime.ACK_WAIT_S, and
+        # rclpy's shutdown); 70 % of the budget leaves them a margin, and the recorder gets
+        # the rest, all of it after a quick first group.
+        self._stop_group(first, t0 + 0.7 * timeout)
         self._stop_group(last, t0 + timeout)
         for c in self.children:
             if c.handle is not None:
