@@ -81,6 +81,14 @@ def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
     raise AssertionError(msg)
 
 
+def recorder_argv(bag: Path, *overrides: str) -> list[str]:
+    """fsm-analysis-node under /fsm recording to `bag`, with `-p` overrides."""
+    argv = [str(BIN / 'fsm-analysis-node'), '--ros-args', '-r', '__ns:=/fsm']
+    for o in (f'output:={bag}', *overrides):
+        argv += ['-p', o]
+    return argv
+
+
 def node_argv(exe: str, params: Path, *overrides: str) -> list[str]:
     argv = [str(BIN / exe), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)]
     for o in overrides:
@@ -363,20 +371,9 @@ def test_sigkill_loses_at_most_the_last_flush_interval(procs, tmp_path) -> None:
     bag = tmp_path / 'killed'
     rate, interval = 2000.0, 0.25
     rec = procs.start(
-        [
-            str(BIN / 'fsm-analysis-node'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '-p',
-            f'output:={bag}',
-            '-p',
-            'topics:=[measured, command]',
-            '-p',
-            f'flush_interval_s:={interval}',
-            '-p',
-            'log_period_s:=0.1',
-        ],
+        recorder_argv(
+            bag, 'topics:=[measured, command]', f'flush_interval_s:={interval}', 'log_period_s:=0.1'
+        ),
         name='recorder',
         env=ENV,
     )
@@ -465,18 +462,7 @@ def test_a_recorder_that_joins_late_gets_the_streams_history_a_loop_subscriber_d
     )
     bag = tmp_path / 'bag'
     rec = procs.start(
-        [
-            str(BIN / 'fsm-analysis-node'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '-p',
-            f'output:={bag}',
-            '-p',
-            'topics:=[measured, command]',
-            '-p',
-            'analysis:=false',
-        ],
+        recorder_argv(bag, 'topics:=[measured, command]', 'analysis:=false'),
         name='recorder',
         env=ENV,
     )
@@ -509,20 +495,7 @@ def test_a_volatile_third_party_publisher_of_a_stream_is_recorded(procs, tmp_pat
 
     bag = tmp_path / 'bag'
     rec = procs.start(
-        [
-            str(BIN / 'fsm-analysis-node'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '-p',
-            f'output:={bag}',
-            '-p',
-            'topics:=[reference]',
-            '-p',
-            'analysis:=false',
-            '-p',
-            'discovery_period_s:=0.1',
-        ],
+        recorder_argv(bag, 'topics:=[reference]', 'analysis:=false', 'discovery_period_s:=0.1'),
         name='recorder',
         env=ENV,
     )
@@ -560,24 +533,14 @@ def test_late_topic_is_discovered_with_its_offered_qos_and_sigterm_closes(procs,
     """A topic that appears later, QoS adaptation, splitting, lz4, and SIGTERM."""
     bag = tmp_path / 'late'
     rec = procs.start(
-        [
-            str(BIN / 'fsm-analysis-node'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '-p',
-            f'output:={bag}',
-            '-p',
+        recorder_argv(
+            bag,
             'topics:=[measured, command, late/points]',
-            '-p',
             'discovery_period_s:=0.1',
-            '-p',
             'analysis:=false',
-            '-p',
             'max_file_duration_s:=1.0',
-            '-p',
             'compression:=lz4',
-        ],
+        ),
         name='recorder',
         env=ENV,
     )
