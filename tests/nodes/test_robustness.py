@@ -104,9 +104,17 @@ def test_watchdog_trips_on_plant_loss_and_recovers(
         ],
         name='plant2',
     )
-    listener.wait_for(
-        lambda: len(listener.get('/fsm/command')) > n_zero + 500, 60, 'the loop to resume'
-    )
+    try:
+        listener.wait_for(
+            lambda: len(listener.get('/fsm/command')) > n_zero + 500, 60, 'the loop to resume'
+        )
+    except BaseException:  # pytest's Failed: say what the two nodes said
+        pytest.fail(
+            'the loop did not resume after the plant restart\n--- controller\n'
+            + procs.output(ctl)[-3000:]
+            + '\n--- plant2\n'
+            + procs.output(plant2)[-3000:]
+        )
     after = listener.get('/fsm/command')[n_zero + 100 :]
     assert any(m.vector.x != 0.0 for m in after)
     listener.wait_for(lambda: _controller_diag(listener)[-1][0] == 0, 10, 'diagnostics back to OK')
