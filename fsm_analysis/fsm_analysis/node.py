@@ -2,8 +2,8 @@
 
 Recording (`output` set): raw subscriptions hand the CDR bytes straight to a `BagWriter`
 (MCAP, zstd chunks, metadata version 9). Topics of the contract are subscribed at start-up
-with their lossless QoS (a deep reliable history for the streams, transient-local for
-`controller/mode`); any other name in `topics` is subscribed when the graph shows it (polled
+with their lossless QoS (reliable, a deep history, transient-local for the streams and
+`controller/mode`, as their publishers offer: see `fsm_msgs_py.qos`); any other name in `topics` is subscribed when the graph shows it (polled
 every `discovery_period_s`), with the QoS its publishers offer (as `ros2 bag record`: reliable
 / transient-local only if every publisher offers it). Each topic enters the bag with its
 first message, with the QoS profiles its publishers offered then. Log time = the node's clock
@@ -411,7 +411,10 @@ class AnalysisNode(Node):
         # Streams too are requested transient-local: a writer that matches us late (discovery
         # is two-sided) then still delivers what it published before (fsm_msgs_py.qos).
         spec = _contract_spec(w.name, self.get_namespace())
-        durable = spec is not None and spec.qos in ('latched', 'stream')
+        durable = (
+            spec is not None
+            and qos.publisher_qos(spec).durability == DurabilityPolicy.TRANSIENT_LOCAL
+        )
         return Reliability.RELIABLE, Durability.TRANSIENT_LOCAL if durable else Durability.VOLATILE
 
     def _gate_tick(self) -> None:
@@ -475,9 +478,9 @@ class AnalysisNode(Node):
             for o, c in zip(others, counts, strict=True)
             if o.sub is not None and c > o.sub.get_publisher_count()
         ]
-        # Matched here does not mean matched at the writer: the controller may not yet know
-        # our readers, and what it sends before that is lost to us (its first commands). Its
-        # latched `controller/mode` arriving shows it does (it learnt our readers in order).
+        # Matched here does not mean matched at the writer. The controller's latched
+        # `controller/mode` arriving shows that writer knows us; its other writers may match
+        # later still (seen under load), and their transient-local history covers that.
         pending += [
             o.name
             for o, c in zip(others, counts, strict=True)
