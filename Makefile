@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # A regular (non-editable) install: it is what users get, and it cannot be shadowed by the
 # package folders of the source tree. Any source change triggers a reinstall.
 SOURCES := $(shell find fsm_* -name '*.py' -o -name '*.yaml' -o -name '*.csv' -o -name 'package.xml' 2>/dev/null)
-PKGS   := fsm_msgs_py fsm_control fsm_plant_sim fsm_vibration fsm_analysis fsm_bringup
+PKGS   := fsm_msgs_py fsm_runtime fsm_control fsm_plant_sim fsm_vibration fsm_bag fsm_analysis fsm_bringup
 DEMO_ARGS ?=
 PYTEST_ARGS ?=
 

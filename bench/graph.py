@@ -30,14 +30,14 @@ BIN = Path(sys.executable).parent
 PING = textwrap.dedent("""
     import sys, time, rclpy, rclpy.executors
     from geometry_msgs.msg import Vector3Stamped
-    from fsm_msgs_py import qos, runtime
+    from fsm_runtime import qos_profiles as qos, spin as runtime
     role, n, raw = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'raw'
     rclpy.init()
     node = rclpy.create_node('bench_' + role)
     ex = runtime.make_executor(); ex.add_node(node)
     if role == 'pong':
-        pub = node.create_publisher(Vector3Stamped, 'bench_pong', qos.STREAM_PUB)
-        node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos.STREAM_SUB_LOSSLESS, raw=raw)
+        pub = node.create_publisher(Vector3Stamped, 'bench_pong', qos_profiles.STREAM_PUB)
+        node.create_subscription(Vector3Stamped, 'bench_ping', pub.publish, qos_profiles.STREAM_SUB_LOSSLESS, raw=raw)
         t0 = time.time()
         try:  # ended by SIGTERM, which shuts the context down under spin_once
             while time.time() - t0 < 120 and rclpy.ok():
@@ -45,13 +45,13 @@ PING = textwrap.dedent("""
         except rclpy.executors.ExternalShutdownException:
             pass
     else:
-        pub = node.create_publisher(Vector3Stamped, 'bench_ping', qos.STREAM_PUB)
+        pub = node.create_publisher(Vector3Stamped, 'bench_ping', qos_profiles.STREAM_PUB)
         got = [0]
         def cb(m):
             got[0] += 1
             if got[0] < n:
                 pub.publish(m)
-        node.create_subscription(Vector3Stamped, 'bench_pong', cb, qos.STREAM_SUB_LOSSLESS, raw=raw)
+        node.create_subscription(Vector3Stamped, 'bench_pong', cb, qos_profiles.STREAM_SUB_LOSSLESS, raw=raw)
         while pub.get_subscription_count() < 1 or node.count_publishers('bench_pong') < 1:
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)

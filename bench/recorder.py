@@ -49,12 +49,12 @@ def publish(rate: float, seconds: float) -> None:
     import rclpy
     from geometry_msgs.msg import Vector3Stamped
 
-    from fsm_msgs_py import qos
+    from fsm_runtime import qos_profiles
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
-    meas = node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
-    cmd = node.create_publisher(Vector3Stamped, '/fsm/command', qos.STREAM_PUB)
+    meas = node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
+    cmd = node.create_publisher(Vector3Stamped, '/fsm/command', qos_profiles.STREAM_PUB)
     while min(meas.get_subscription_count(), cmd.get_subscription_count()) < 1:
         time.sleep(0.01)
     time.sleep(0.3)
@@ -111,7 +111,7 @@ def _wait_line(
 
 def record_run(rate: float, seconds: float, work: Path) -> dict[str, Any]:
     """One recorder run at `rate` samples/s (2 messages per sample)."""
-    from fsm_analysis.bag import open_bag
+    from fsm_bag import open_bag
 
     bag = work / f'bag_{int(rate)}'
     rec_log, pub_log = work / f'rec_{int(rate)}.log', work / f'pub_{int(rate)}.log'
@@ -206,8 +206,8 @@ def synthetic_bag(path: Path, minutes: float) -> Path:
 
 def analyze_timing(minutes: float, work: Path) -> dict[str, Any]:
     """Seconds per recorded minute: library (tables), library (tables + figures), CLI."""
-    from fsm_analysis.bag import open_bag
     from fsm_analysis.bag_analysis import analyze_bag, write_outputs
+    from fsm_bag import open_bag
 
     t = time.perf_counter()
     bag = synthetic_bag(work / 'minutes', minutes)

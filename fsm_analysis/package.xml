@@ -3,24 +3,23 @@
 <package format="3">
   <name>fsm_analysis</name>
   <version>0.1.0</version>
-  <description>Offline experiment engine, metrics and spectra, rosbag2 MCAP recording and bag analysis, system identification.</description>
+  <description>Analysis node (recorder and live spectra) and replay; offline experiment engine, scenarios, replication, metrics, bag analysis and system identification.</description>
   <maintainer email="fsm-suite@example.com">FSM suite maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>fsm_msgs_py</exec_depend>
+  <exec_depend>fsm_runtime</exec_depend>
   <exec_depend>fsm_control</exec_depend>
   <exec_depend>fsm_plant_sim</exec_depend>
   <exec_depend>fsm_vibration</exec_depend>
+  <exec_depend>fsm_bag</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -20,15 +20,14 @@ setup(
     zip_safe=False,
     maintainer='FSM suite maintainers',
     maintainer_email='fsm-suite@example.com',
-    description='Offline experiment engine, metrics and spectra, rosbag2 MCAP recording and bag analysis, system identification.',
+    description='Analysis node (recorder and live spectra) and replay; offline experiment engine, scenarios, replication, metrics, bag analysis and system identification.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'analysis = fsm_msgs_py.entry:analysis',
-            'replay = fsm_msgs_py.entry:replay',
+            'analysis = fsm_analysis.entry:analysis',
+            'replay = fsm_analysis.entry:replay',
             'experiment = fsm_analysis.cli.experiment:main',
             'analyze = fsm_analysis.cli.analyze:main',
-            'bag = fsm_analysis.cli.bag:main',
             'sysid = fsm_analysis.cli.sysid:main',
         ],
     },

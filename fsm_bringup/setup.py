@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'launch = fsm_msgs_py.entry:launch',
+            'launch = fsm_bringup.entry:launch',
             'ctl = fsm_bringup.ctl:main',
             'demo = fsm_bringup.demo:main',
         ],

@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'controller = fsm_msgs_py.entry:controller',
+            'controller = fsm_control.entry:main',
         ],
     },
 )

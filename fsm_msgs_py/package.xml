@@ -3,20 +3,18 @@
 <package format="3">
   <name>fsm_msgs_py</name>
   <version>0.1.0</version>
-  <description>Topic contract of the FSM suite: topic names, message types, QoS, units and array/message conversions.</description>
+  <description>Topic contract of the FSM suite: topic names, message types, units, the QoS table, the parameter-spec type, the CDR codecs and array/message conversions.</description>
   <maintainer email="fsm-suite@example.com">FSM suite maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -17,7 +17,7 @@ setup(
     zip_safe=False,
     maintainer='FSM suite maintainers',
     maintainer_email='fsm-suite@example.com',
-    description='Topic contract of the FSM suite: topic names, message types, QoS, units and array/message conversions.',
+    description='Topic contract of the FSM suite: topic names, message types, units, the QoS table, the parameter-spec type, the CDR codecs and array/message conversions.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [],

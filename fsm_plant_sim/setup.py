@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'plant_sim = fsm_msgs_py.entry:plant_sim',
+            'plant_sim = fsm_plant_sim.entry:main',
         ],
     },
 )

@@ -8,10 +8,11 @@
   <license>Apache-2.0</license>
 
   <exec_depend>fsm_msgs_py</exec_depend>
+  <exec_depend>fsm_runtime</exec_depend>
+  <exec_depend>fsm_bag</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'vibration_source = fsm_msgs_py.entry:vibration',
+            'vibration_source = fsm_vibration.entry:main',
         ],
     },
 )

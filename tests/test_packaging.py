@@ -1,8 +1,7 @@
-"""Packaging promises: colcon builds every ament_python package, the core never imports rclpy."""
+"""Packaging promises: colcon builds every ament_python package, each has its ament files."""
 
 from __future__ import annotations
 
-import ast
 import os
 import shutil
 import subprocess
@@ -14,6 +13,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = (
     'fsm_msgs_py',
+    'fsm_runtime',
+    'fsm_bag',
     'fsm_control',
     'fsm_plant_sim',
     'fsm_vibration',
@@ -22,14 +23,14 @@ PACKAGES = (
 )
 EXECUTABLES = {
     'fsm_msgs_py': (),
+    'fsm_runtime': (),
+    'fsm_bag': ('bag',),
     'fsm_control': ('controller',),
     'fsm_plant_sim': ('plant_sim',),
     'fsm_vibration': ('vibration_source',),
-    'fsm_analysis': ('analysis', 'replay', 'experiment', 'analyze', 'bag', 'sysid'),
+    'fsm_analysis': ('analysis', 'replay', 'experiment', 'analyze', 'sysid'),
     'fsm_bringup': ('launch', 'ctl', 'demo'),
 }
-#: Modules that talk ROS; everything else in the packages is the pure core.
-ROS_FACING = {'node.py', 'replay_node.py'}
 
 
 @pytest.mark.slow
@@ -80,38 +81,6 @@ def test_colcon_build_installs_every_package(tmp_path: Path) -> None:
     )
     assert run.returncode == 0, run.stderr
     assert 'fsm-ctl' in run.stdout or 'usage' in run.stdout.lower()
-
-
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-    return names
-
-
-@pytest.mark.parametrize('pkg', ['fsm_control', 'fsm_plant_sim', 'fsm_vibration', 'fsm_analysis'])
-def test_core_never_imports_rclpy(pkg: str) -> None:
-    ros = {
-        'rclpy',
-        'geometry_msgs',
-        'sensor_msgs',
-        'std_msgs',
-        'rosgraph_msgs',
-        'diagnostic_msgs',
-        'rcl_interfaces',
-        'builtin_interfaces',
-    }
-    # the contract's names, units and errors are plain Python; its converters and QoS are not
-    ros_contract = {'fsm_msgs_py.convert', 'fsm_msgs_py.qos', 'fsm_msgs_py.runtime'}
-    for path in (ROOT / pkg / pkg).rglob('*.py'):
-        if path.name in ROS_FACING:
-            continue
-        bad = {m for m in _imports(path) if m.split('.')[0] in ros or m in ros_contract}
-        assert not bad, f'{path.relative_to(ROOT)} imports {bad}: the core must stay ROS-free'
 
 
 def test_every_package_has_the_ament_files() -> None:

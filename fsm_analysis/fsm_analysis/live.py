@@ -29,8 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from fsm_analysis.bag.decode import decode_vector3_stamped
 from fsm_analysis.errors import AnalysisError
+from fsm_msgs_py.cdr import decode_stamped
+from fsm_msgs_py.errors import ContractError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -179,19 +180,19 @@ class LiveErrorAnalysis:
         if not data:
             return None
         try:
-            series = decode_vector3_stamped(data)
-        except AnalysisError:
+            block = decode_stamped(data, 3, 'Vector3Stamped')
+        except ContractError:
             good = [d for d in data if _plausible(d)]
             self.malformed += len(data) - len(good)
             if not good:
                 return None
-            series = decode_vector3_stamped(good)
-        values = series.vector[:, :2]
+            block = decode_stamped(good, 3, 'Vector3Stamped')
+        values = block.values[:, :2]
         finite = np.all(np.isfinite(values), axis=1)
         if not np.all(finite):
             self.malformed += int(np.count_nonzero(~finite))
-            return series.stamp_ns[finite], values[finite]
-        return series.stamp_ns, values
+            return block.stamp_ns[finite], values[finite]
+        return block.stamp_ns, values
 
     def _reference_at(self, stamps: IntArray) -> FloatArray:
         if self._ref_stamps.size == 0:
@@ -225,8 +226,8 @@ class LiveErrorAnalysis:
 def _plausible(data: bytes) -> bool:
     """A single message the vectorized decoder can take (checked one by one on failure)."""
     try:
-        decode_vector3_stamped([data])
-    except AnalysisError:
+        decode_stamped([data], 3, 'Vector3Stamped')
+    except ContractError:
         return False
     return True
 

@@ -17,7 +17,7 @@ subscription has matched the publishers the graph shows, the graph unchanged for
 most `gate_timeout_s` after that publisher appeared). A lock-step plant started with
 wait_for_subscribers:=2 waits for that subscription, so the recorder hears every topic from
 sample 0. Losses of the contract's per-sample streams are inferred
-from their header stamps (`fsm_analysis.recording.GapCounter`): no `message_lost` QoS event,
+from their header stamps (`fsm_analysis.recorder.GapCounter`): no `message_lost` QoS event,
 which deadlocks rclpy's EventsExecutor under heavy loss.
 
 Live analysis (`analysis` true): the error e = reference - measured per axis over the last
@@ -37,216 +37,34 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 from std_msgs.msg import Float64MultiArray
 
-from fsm_analysis.bag.qos import Durability, QosProfile, Reliability, qos_from_rclpy
 from fsm_analysis.errors import AnalysisError
 from fsm_analysis.live import (
     ASD_LABELS,
     STATS_LABELS,
     LiveErrorAnalysis,
-    LiveSettings,
     asd_peak,
     format_stats,
 )
-from fsm_analysis.recording import (
+from fsm_analysis.parameters import NODE_SPECS, live_settings, recorder_settings
+from fsm_analysis.recorder import (
     GapCounter,
     Recorder,
-    RecorderSettings,
     compatible,
-    header_stamps,
     is_stamped,
     missing_at_ends,
     subscription_policy,
 )
-from fsm_msgs_py import convert, qos, runtime, topics
-
-PARAMS = (
-    runtime.ParamSpec(
-        name='topics',
-        default=list(topics.DEFAULT_RECORD_TOPICS),
-        description='Topics to record (relative names are under the node namespace)',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='output',
-        default='',
-        description='Bag directory to record into (must not exist); empty: no recording',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='compression',
-        default='zstd',
-        description='MCAP chunk compression',
-        choices=('zstd', 'lz4', 'none'),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='max_file_size',
-        default=0,
-        description='Split the bag when a file would exceed this (0: never)',
-        unit='bytes',
-        min=0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='max_file_duration_s',
-        default=0.0,
-        description='Split the bag after this much log time per file (0: never)',
-        unit='s',
-        min=0.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='flush_interval_s',
-        default=1.0,
-        description='Write (and fsync) the chunk in progress at least this often; a SIGKILL loses at most this (0: only full chunks)',
-        unit='s',
-        min=0.0,
-        max=3600.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='fsync',
-        default=True,
-        description='fsync after each flush (survives power loss, not only a killed process)',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='chunk_size',
-        default=1 << 20,
-        description='Uncompressed bytes per MCAP chunk',
-        unit='bytes',
-        min=1024,
-        max=1 << 30,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='history_depth',
-        default=10000,
-        description='History depth of the recording subscriptions (rides out a busy recorder)',
-        min=1,
-        max=1000000,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='discovery_period_s',
-        default=0.5,
-        description='Poll the graph for new topics / publishers this often',
-        unit='s',
-        min=0.05,
-        max=60.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='gate_topic',
-        default=topics.MEASURED.name,
-        description=(
-            'Subscribed only once it has a publisher and every other subscription has matched '
-            'the publishers the graph shows, the graph unchanged for 0.5 s (a lock-step plant '
-            'waiting for its subscribers then starts when the recorder hears everything); '
-            'empty: no gate'
-        ),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='gate_timeout_s',
-        default=3.0,
-        description=(
-            'Open the gate at most this long after the gate topic got its first publisher, '
-            'even if some publishers are not matched yet'
-        ),
-        unit='s',
-        min=0.0,
-        max=600.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='defer_topics',
-        default=[''],
-        description=(
-            'Topics subscribed only after the first /clock message once the gate is open (at '
-            'once when no /clock publisher exists), for sources that publish to whoever '
-            "subscribes first; [''] for none (the suite's vibration source waits for /clock)"
-        ),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='drain_timeout_s',
-        # A cap, not a wait: draining ends after 0.1 s without messages. 1 s takes a backlog
-        # of ~30 k messages (a recorder that fell behind) and keeps fsm-launch's stop < 2 s.
-        default=1.0,
-        description='On shutdown, keep taking in-flight messages for up to this long',
-        unit='s',
-        min=0.0,
-        max=60.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='analysis',
-        default=True,
-        description='Live error statistics and spectrum',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='window_s',
-        default=1.0,
-        description='Window of the rolling MAX / MEAN / RMS',
-        unit='s',
-        min=1e-3,
-        max=3600.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='asd_window_s',
-        default=2.0,
-        description='Window of the Welch ASD',
-        unit='s',
-        min=1e-3,
-        max=3600.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='asd_nperseg',
-        default=1024,
-        description='Welch segment length (samples)',
-        min=8,
-        max=1 << 20,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='publish_rate_hz',
-        default=2.0,
-        description='Publish the live statistics this often',
-        unit='Hz',
-        min=0.01,
-        max=100.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='log_period_s',
-        default=10.0,
-        description='Log the live statistics and recording state this often (0: never)',
-        unit='s',
-        min=0.0,
-        max=3600.0,
-        read_only=True,
-    ),
-)
-
-#: The graph must hold still this long before the gate opens.
-GATE_STABLE_S = 0.5
-
-_RELIABILITY = {
-    Reliability.RELIABLE: ReliabilityPolicy.RELIABLE,
-    Reliability.BEST_EFFORT: ReliabilityPolicy.BEST_EFFORT,
-}
-_DURABILITY = {
-    Durability.TRANSIENT_LOCAL: DurabilityPolicy.TRANSIENT_LOCAL,
-    Durability.VOLATILE: DurabilityPolicy.VOLATILE,
-}
+from fsm_bag.errors import BagError
+from fsm_bag.stored_qos import Durability, QosProfile, Reliability, qos_from_rclpy
+from fsm_msgs_py import convert, topics
+from fsm_msgs_py.cdr import header_stamps
+from fsm_msgs_py.qos import publisher_policy
+from fsm_runtime import declare, lossless, qos_profiles, spin
+from fsm_runtime.diagnostics import OK, Diagnostics
 
 
 @dataclass
@@ -283,26 +101,13 @@ class AnalysisNode(Node):
 
     def __init__(self) -> None:
         super().__init__('analysis', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, PARAMS, checked=PARAMS)
+        values = declare.declare(self, NODE_SPECS, checked=NODE_SPECS)
         try:
-            self.settings = RecorderSettings(
-                output=str(values['output']),
-                compression=str(values['compression']),
-                max_file_size=int(values['max_file_size']),
-                max_file_duration_s=float(values['max_file_duration_s']),
-                flush_interval_s=float(values['flush_interval_s']),
-                fsync=bool(values['fsync']),
-                chunk_size=int(values['chunk_size']),
-                custom_data={'recorder': self.get_fully_qualified_name()},
-            )
-            self.live_settings = LiveSettings(
-                window_s=float(values['window_s']),
-                asd_window_s=float(values['asd_window_s']),
-                asd_nperseg=int(values['asd_nperseg']),
-            )
+            self.settings = recorder_settings(values, recorder=self.get_fully_qualified_name())
+            self.live_settings = live_settings(values)
             self.settings.writer_options()
             names = [self.resolve_topic_name(str(t)) for t in values['topics'] or []]
-        except (AnalysisError, ValueError, TypeError) as exc:
+        except (AnalysisError, BagError, ValueError, TypeError) as exc:
             msg = f'invalid analysis parameters: {exc}'
             raise SystemExit(msg) from exc
         self.depth = int(values['history_depth'])
@@ -312,7 +117,7 @@ class AnalysisNode(Node):
         if self.settings.enabled:
             try:
                 self.recorder = Recorder(self.settings)
-            except AnalysisError as exc:
+            except (AnalysisError, BagError) as exc:
                 raise SystemExit(str(exc)) from exc
         self.received = 0
         self.closed = False
@@ -342,9 +147,7 @@ class AnalysisNode(Node):
         self.gate = self.watch.get(self.resolve_topic_name(gate)) if gate else None
         self.gate_timeout = float(values['gate_timeout_s'])
         self.t_start = time.monotonic()
-        self.gate_seen: float | None = None
-        self.gate_signature: tuple[int, ...] = ()
-        self.gate_stable_since = self.t_start
+        self.gate_check = lossless.Gate(timeout_s=self.gate_timeout)
         self.deferred = [
             self.watch[n]
             for n in dict.fromkeys(
@@ -362,10 +165,14 @@ class AnalysisNode(Node):
                 self._subscribe(w, self._contract_request(w))
 
         self.pub_stats = self.create_publisher(
-            Float64MultiArray, topics.ERROR_STATS.name, qos.publisher_qos(topics.ERROR_STATS)
+            Float64MultiArray,
+            topics.ERROR_STATS.name,
+            qos_profiles.publisher_qos(topics.ERROR_STATS),
         )
         self.pub_asd = self.create_publisher(
-            Float64MultiArray, topics.ERROR_SPECTRUM.name, qos.publisher_qos(topics.ERROR_SPECTRUM)
+            Float64MultiArray,
+            topics.ERROR_SPECTRUM.name,
+            qos_profiles.publisher_qos(topics.ERROR_SPECTRUM),
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(float(values['discovery_period_s']), self._discover, clock=steady)
@@ -381,7 +188,7 @@ class AnalysisNode(Node):
         if self.recorder is not None:
             self.create_timer(0.5, self._count_gaps, clock=steady)
         self.last_stats: Any = None
-        self.diag = runtime.Diagnostics(
+        self.diag = Diagnostics(
             self, name=self.get_fully_qualified_name(), collect=self._diagnostics
         )
         self._discover()
@@ -400,21 +207,13 @@ class AnalysisNode(Node):
     def _qos(self, request: tuple[Reliability, Durability]) -> QoSProfile:
         # Deep for latched topics too: the writer's depth 1 is what makes them latched, and a
         # reader of depth 1 loses mode changes that arrive while the recorder is behind.
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
-            depth=self.depth,
-            reliability=_RELIABILITY[request[0]],
-            durability=_DURABILITY[request[1]],
-        )
+        return qos_profiles.requested(request[0], request[1], depth=self.depth)
 
     def _contract_request(self, w: _Watch) -> tuple[Reliability, Durability]:
         # Streams too are requested transient-local: a writer that matches us late (discovery
         # is two-sided) then still delivers what it published before (fsm_msgs_py.qos).
         spec = _contract_spec(w.name, self.get_namespace())
-        durable = (
-            spec is not None
-            and qos.publisher_qos(spec).durability == DurabilityPolicy.TRANSIENT_LOCAL
-        )
+        durable = spec is not None and publisher_policy(spec).durability == 'transient_local'
         return Reliability.RELIABLE, Durability.TRANSIENT_LOCAL if durable else Durability.VOLATILE
 
     def _gate_tick(self) -> None:
@@ -451,9 +250,7 @@ class AnalysisNode(Node):
     def _check_gate(self) -> None:
         """Subscribe the gate topic once the others hear every publisher the graph shows.
 
-        The gate waits for a publisher of the gate topic itself (the plant), then for the
-        graph to hold still for `GATE_STABLE_S` with every other subscription matched to the
-        publishers it shows, at most `gate_timeout_s` after that first publisher appeared.
+        The rule is `fsm_runtime.lossless.Gate`'s; this gathers what the graph shows.
         """
         w = self.gate
         if w is None or w.sub is not None:
@@ -462,33 +259,23 @@ class AnalysisNode(Node):
             self.gate = None  # not a contract topic: discovered like any other
             return
         now = time.monotonic()
-        if self.count_publishers(w.name) == 0:
-            self.gate_seen = None
-            return
-        if self.gate_seen is None:
-            self.gate_seen = now
         others = [o for o in self.watch.values() if o is not w and o.sub is not None]
-        counts = [self.count_publishers(o.name) for o in others]
-        signature = (self.count_publishers(w.name), *counts)
-        if signature != self.gate_signature:
-            self.gate_signature = signature
-            self.gate_stable_since = now
-        pending = [
-            o.name
-            for o, c in zip(others, counts, strict=True)
-            if o.sub is not None and c > o.sub.get_publisher_count()
-        ]
-        # Matched here does not mean matched at the writer. The controller's latched
-        # `controller/mode` arriving shows that writer knows us; its other writers may match
-        # later still (seen under load), and their transient-local history covers that.
-        pending += [
-            o.name
-            for o, c in zip(others, counts, strict=True)
-            if c > 0 and not o.seen and self._is_latched_contract(o)
-        ]
-        settled = not pending and now - self.gate_stable_since >= GATE_STABLE_S
-        if not settled and now - self.gate_seen < self.gate_timeout:
+        streams = []
+        for o in others:
+            assert o.sub is not None
+            count = self.count_publishers(o.name)
+            streams.append(
+                lossless.Stream(
+                    name=o.name,
+                    publishers=count,
+                    matched=o.sub.get_publisher_count(),
+                    latched_unseen=not o.seen and self._is_latched_contract(o),
+                )
+            )
+        decision = self.gate_check.check(self.count_publishers(w.name), streams, now)
+        if not decision.open:
             return
+        pending = decision.pending
         if pending:
             self.get_logger().warning(
                 f'gate timeout: {", ".join(pending)} not matched yet; subscribing {w.name} anyway'
@@ -499,7 +286,7 @@ class AnalysisNode(Node):
         )
         self.get_logger().info(
             f'subscribed {w.name} {now - self.t_start:.2f} s after start, '
-            f'{now - self.gate_seen:.2f} s after its publisher appeared (gate)'
+            f'{now - (self.gate_check.seen_at or now):.2f} s after its publisher appeared (gate)'
         )
 
     def _subscribe(self, w: _Watch, request: tuple[Reliability, Durability]) -> None:
@@ -527,7 +314,7 @@ class AnalysisNode(Node):
             self._on_incompatible(w, info)
 
         # No message_lost callback: with the EventsExecutor it deadlocks under heavy loss
-        # (fsm_analysis.recording); losses are inferred from the stamps instead.
+        # (fsm_analysis.recorder); losses are inferred from the stamps instead.
         events = SubscriptionEventCallbacks(incompatible_qos=on_incompatible)
         latched = self._is_latched_contract(w)
         callback = self._callback(w)
@@ -587,7 +374,7 @@ class AnalysisNode(Node):
         offered = self._offered(w.name)
         try:
             self.recorder.add_topic(w.name, w.msgtype, offered)
-        except AnalysisError as exc:
+        except (AnalysisError, BagError) as exc:
             w.unrecordable = True
             self.get_logger().error(f'{w.name}: not recorded: {exc}')
 
@@ -596,7 +383,7 @@ class AnalysisNode(Node):
         for info in self.get_publishers_info_by_topic(name):
             try:
                 out.append(qos_from_rclpy(info.qos_profile))
-            except AnalysisError:
+            except BagError:
                 continue
         return out
 
@@ -734,7 +521,7 @@ class AnalysisNode(Node):
             'subscribed': sum(1 for w in self.watch.values() if w.sub is not None),
             'waiting_for': ', '.join(waiting) or '-',
         }
-        level, message = runtime.OK, 'not recording'
+        level, message = OK, 'not recording'
         if self.recorder is not None:
             level, message, rec_values = self.recorder.health()
             values.update(rec_values)
@@ -787,7 +574,7 @@ class AnalysisNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (`fsm-analysis-node`, `ros2 run fsm_analysis analysis`)."""
-    return runtime.run(AnalysisNode, args)
+    return spin.run(AnalysisNode, args)
 
 
 if __name__ == '__main__':

@@ -20,10 +20,11 @@ import yaml
 
 from fsm_analysis.errors import ScenarioError
 from fsm_control import ConfigError, ControllerConfig
+from fsm_control.parameters import config_from_params
 from fsm_plant_sim import PlantConfig, PlantError
-from fsm_plant_sim.params import plant_config_from_params
+from fsm_plant_sim.parameters import plant_config_from_params
 from fsm_vibration import VibrationConfig, VibrationError
-from fsm_vibration.params import vibration_config_from_params
+from fsm_vibration.parameters import vibration_config_from_params
 
 Condition = Literal['static', 'vibration']
 
@@ -125,23 +126,6 @@ def _read(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> dict[str, Any
     return merged
 
 
-def controller_from_params(
-    flat: Mapping[str, Any], base: ControllerConfig | None = None
-) -> ControllerConfig:
-    """Controller config from node parameter names (`rate_hz` sets `dt`)."""
-    updates = dict(flat)
-    if 'rate_hz' in updates:
-        rate = float(updates.pop('rate_hz'))
-        if not rate > 0:
-            msg = f'rate_hz must be > 0, got {rate}'
-            raise ConfigError(msg)
-        updates['dt'] = 1.0 / rate
-    for key in ('model.num', 'model.den'):
-        if key in updates:
-            updates[key] = tuple(float(v) for v in updates[key])
-    return (base or ControllerConfig()).with_updates(updates)
-
-
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a bundled scenario (by name) or a scenario file."""
     data = _read(name_or_path)
@@ -167,7 +151,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     plant = dict(data.get('plant') or {})
     vib = data.get('vibration')
     try:
-        controller = controller_from_params(ctl)
+        controller = config_from_params(ctl)
         plant_cfg = plant_config_from_params(plant)
         vibration = None if vib is None else vibration_config_from_params(dict(vib))
         return Scenario(

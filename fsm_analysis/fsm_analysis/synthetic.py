@@ -3,8 +3,8 @@
 For tests, benchmarks and demos: `write_trace_bag` turns an offline-engine `Trace` (one lane)
 into the bag a lock-step recording of the same run would be, with `measured`, `command`,
 `controller/state`, `base_accel`, `controller/mode` (an event per switch) and `/clock`. The
-CDR of the stamped types is built vectorized (XCDR1 little-endian, the layout
-`fsm_analysis.bag.decode` documents); the other types are serialized with rosbags.
+per-sample types are encoded vectorized by the contract's CDR module (`fsm_msgs_py.cdr`); the
+low-rate ones are serialized with rosbags.
 """
 
 from __future__ import annotations
@@ -16,56 +16,14 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fsm_analysis.bag import BagWriter, BagWriterOptions, contract_qos
-from fsm_analysis.bag.definitions import jazzy_typestore
 from fsm_analysis.engine import Trace
+from fsm_bag import BagWriter, BagWriterOptions, contract_qos
+from fsm_bag.definitions import jazzy_typestore
 from fsm_msgs_py import topics
-from fsm_msgs_py.units import ACTUATOR_FRAME, AXES, BASE_FRAME, MIRROR_FRAME
+from fsm_msgs_py.cdr import encode_accel_stamped, encode_controller_state, encode_vector3_stamped
+from fsm_msgs_py.units import ACTUATOR_FRAME
 
 _NS: Final = 1_000_000_000
-
-
-def _stamped(stamps_ns: ArrayLike, values: ArrayLike, n_doubles: int, frame_id: str) -> list[bytes]:
-    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-    vals = np.asarray(values, dtype=np.float64).reshape(stamps.size, n_doubles)
-    frame = frame_id.encode() + b'\x00'
-    offset = 4 + ((12 + len(frame) + 7) & ~7)  # payload aligned to 8 after the encapsulation
-    size = offset + 8 * n_doubles
-    buf = np.zeros((stamps.size, size), dtype=np.uint8)
-    buf[:, 1] = 1  # 00 01 00 00: CDR little-endian
-    sec, nsec = np.divmod(stamps, _NS)
-    buf[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(-1, 4)
-    buf[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(-1, 4)
-    buf[:, 12:16] = np.frombuffer(np.uint32(len(frame)).astype('<u4').tobytes(), dtype=np.uint8)
-    buf[:, 16 : 16 + len(frame)] = np.frombuffer(frame, dtype=np.uint8)
-    buf[:, offset:] = vals.astype('<f8').view(np.uint8).reshape(stamps.size, -1)
-    blob = buf.tobytes()
-    return [blob[i * size : (i + 1) * size] for i in range(stamps.size)]
-
-
-def encode_vector3_stamped(
-    stamps_ns: ArrayLike, xyz: ArrayLike, frame_id: str = MIRROR_FRAME
-) -> list[bytes]:
-    """CDR `geometry_msgs/Vector3Stamped` messages; `xyz` is (N, 3) or (N, 2) (z = 0)."""
-    arr = np.asarray(xyz, dtype=np.float64)
-    if arr.ndim == 2 and arr.shape[1] == 2:
-        arr = np.column_stack([arr, np.zeros(arr.shape[0])])
-    return _stamped(stamps_ns, arr, 3, frame_id)
-
-
-def encode_accel_stamped(
-    stamps_ns: ArrayLike,
-    linear: ArrayLike,
-    angular: ArrayLike | None = None,
-    frame_id: str = BASE_FRAME,
-) -> list[bytes]:
-    """CDR `geometry_msgs/AccelStamped` messages; `linear` (N, 3) or (N, 2)."""
-    lin = np.asarray(linear, dtype=np.float64)
-    n = lin.shape[0]
-    if lin.ndim == 2 and lin.shape[1] == 2:
-        lin = np.column_stack([lin, np.zeros(n)])
-    ang = np.zeros((n, 3)) if angular is None else np.asarray(angular, dtype=np.float64)
-    return _stamped(stamps_ns, np.column_stack([lin, ang]), 6, frame_id)
 
 
 def _time(ns: int) -> Any:
@@ -78,36 +36,6 @@ def _time(ns: int) -> Any:
 def _header(ns: int, frame_id: str) -> Any:
     store = jazzy_typestore()
     return store.types['std_msgs/msg/Header'](stamp=_time(ns), frame_id=frame_id)
-
-
-def encode_controller_state(
-    stamps_ns: ArrayLike,
-    modes: Sequence[str],
-    mode_ids: ArrayLike,
-    error: ArrayLike,
-    velocity: ArrayLike | None = None,
-    disturbance: ArrayLike | None = None,
-) -> list[bytes]:
-    """CDR `sensor_msgs/JointState` in the controller-state layout (`topics.CONTROLLER_STATE`)."""
-    store = jazzy_typestore()
-    cls = store.types['sensor_msgs/msg/JointState']
-    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-    n = stamps.size
-    err = np.asarray(error, dtype=float).reshape(n, 2)
-    vel = np.zeros((n, 2)) if velocity is None else np.asarray(velocity, dtype=float)
-    dist = np.zeros((n, 2)) if disturbance is None else np.asarray(disturbance, dtype=float)
-    ids = np.asarray(mode_ids, dtype=float).reshape(-1)
-    out = []
-    for i in range(n):
-        msg = cls(
-            header=_header(int(stamps[i]), MIRROR_FRAME),
-            name=[*AXES, f'mode/{modes[i]}'],
-            position=np.array([err[i, 0], err[i, 1], ids[i]]),
-            velocity=np.array([vel[i, 0], vel[i, 1], 0.0]),
-            effort=np.array([dist[i, 0], dist[i, 1], 0.0]),
-        )
-        out.append(bytes(store.serialize_cdr(msg, 'sensor_msgs/msg/JointState')))
-    return out
 
 
 def encode_string(text: str) -> bytes:

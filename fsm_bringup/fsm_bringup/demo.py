@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from fsm_bringup.launch import Graph
-from fsm_bringup.params import node_params, to_ros_yaml
+from fsm_bringup.paramfile import node_params, to_ros_yaml
 
 MODES = ('pid', 'dob', 'arc')
 CONDITIONS = ('static', 'vibration')
@@ -65,8 +65,9 @@ class Conductor:
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.parameter_client import AsyncParameterClient
 
-        from fsm_msgs_py import qos, topics
+        from fsm_msgs_py import topics
         from fsm_msgs_py.convert import time_to_ns
+        from fsm_runtime import qos_profiles
 
         if not rclpy.ok():
             from rclpy.signals import SignalHandlerOptions
@@ -80,7 +81,10 @@ class Conductor:
         self._time_to_ns = time_to_ns
         ns = '/' + namespace.strip('/')
         self.node.create_subscription(
-            Vector3Stamped, f'{ns}/{topics.MEASURED.name}', self._on_measured, qos.STREAM_SUB_SENSOR
+            Vector3Stamped,
+            f'{ns}/{topics.MEASURED.name}',
+            self._on_measured,
+            qos_profiles.STREAM_SUB_SENSOR,
         )
         self.controller = AsyncParameterClient(self.node, f'{ns}/controller')
         self.vibration = AsyncParameterClient(self.node, f'{ns}/vibration')

@@ -23,13 +23,13 @@ from typing import Any
 import numpy as np
 
 from fsm_analysis import paper
-from fsm_analysis.bag import open_bag, read_accel, read_controller_state
 from fsm_analysis.bag_analysis import BagAnalysis, analyze_bag, result_document, write_outputs
 from fsm_analysis.engine import simulate
 from fsm_analysis.errors import AnalysisError
 from fsm_analysis.metrics import mean_metrics
 from fsm_analysis.report import markdown_tables, ratios, text_tables
 from fsm_analysis.scenario import load_scenario
+from fsm_bag import open_bag, read_accel, read_controller_state
 
 URAD = 1e6
 

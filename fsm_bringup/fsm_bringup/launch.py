@@ -26,8 +26,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
-from fsm_bringup.params import merge, node_params, read_ros_yaml, to_ros_yaml
-from fsm_msgs_py import entry
+from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
+from fsm_runtime import shim
 
 EXECUTABLES = {
     'plant_sim': 'fsm-plant-sim',
@@ -99,7 +99,7 @@ class Graph:
             if nice:
                 os.nice(nice)
             # A Ctrl-C before the interpreter can handle it would kill the child (-2). The mask
-            # survives exec; fsm_msgs_py.entry unblocks once its handlers are in place, and
+            # survives exec; fsm_runtime.shim unblocks once its handlers are in place, and
             # the signal, kept pending, then ends the start-up cleanly.
             signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
@@ -268,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    if entry.stop_requested():  # Ctrl-C during start-up: nothing is started
+    if shim.stop_requested():  # Ctrl-C during start-up: nothing is started
         return 0
     lockstep = per_node['plant_sim'].get('time_mode', 'lockstep') == 'lockstep'
     names = ['controller', 'plant_sim']

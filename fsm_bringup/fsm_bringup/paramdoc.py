@@ -7,9 +7,10 @@ A test keeps docs/parameters.md equal to this output, so the reference cannot dr
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from fsm_msgs_py.runtime import ParamSpec
+from fsm_msgs_py.paramspec import ParamSpec
 
 
 def _fmt(value: Any) -> str:
@@ -20,23 +21,24 @@ def _fmt(value: Any) -> str:
     return f'`{value}`' if isinstance(value, str) else str(value)
 
 
-def _excluded_min(name: str, value: float) -> bool:
-    """Does the controller core refuse `name` at its lower bound (a range '> min')?
+#: What turns a node's flat parameters into its core config: the authority on the bounds.
+ConfigBuilder = Callable[[Mapping[str, Any]], object]
 
-    The descriptors carry one bound per side; the core's validation is the authority, so
-    the reference asks it rather than keeping a second list.
+
+def _excluded_min(name: str, value: float, build: ConfigBuilder) -> bool:
+    """Does the node's core refuse `name` at its lower bound (a range '> min')?
+
+    A spec carries one bound per side; the core's validation is the authority, so the
+    reference asks it rather than keeping a second list.
     """
-    from fsm_control import ConfigError, ControllerConfig
-    from fsm_control.node import _to_updates  # parameter names -> config names (rate_hz -> dt)
-
     try:
-        ControllerConfig().with_updates(_to_updates({name: value}))
-    except ConfigError as exc:  # the bound itself, not a combination (rate_hz 1 vs cutoffs)
+        build({name: value})
+    except ValueError as exc:  # the bound itself, not a combination (rate_hz 1 vs cutoffs)
         return f'{name} must be > ' in str(exc)
     return False
 
 
-def _table(specs: list[ParamSpec], *, core: frozenset[str] = frozenset()) -> list[str]:
+def _table(specs: Sequence[ParamSpec], build: ConfigBuilder | None = None) -> list[str]:
     rows = [
         '| parameter | default | unit | range / choices | runtime | description |',
         '|---|---|---|---|---|---|',
@@ -44,7 +46,7 @@ def _table(specs: list[ParamSpec], *, core: frozenset[str] = frozenset()) -> lis
     for s in specs:
         rng = []
         if s.min is not None:
-            strict = s.name in core and _excluded_min(s.name, s.min)
+            strict = build is not None and _excluded_min(s.name, s.min, build)
             rng.append(f'{">" if strict else ">="} {s.min:g}')
         if s.max is not None:
             rng.append(f'<= {s.max:g}')
@@ -59,31 +61,44 @@ def _table(specs: list[ParamSpec], *, core: frozenset[str] = frozenset()) -> lis
 
 def node_specs() -> dict[str, list[ParamSpec]]:
     """Node name -> the parameters it declares (what the launcher checks a params file by)."""
-    from fsm_analysis.node import PARAMS as ANALYSIS_PARAMS
-    from fsm_control import ControllerConfig
-    from fsm_control.node import NODE_PARAMS as CTL_NODE
-    from fsm_control.node import controller_specs
-    from fsm_plant_sim.node import _specs as plant_specs
-    from fsm_vibration.node import _specs as vibration_specs
+    from fsm_analysis import parameters as analysis
+    from fsm_control import parameters as controller
+    from fsm_plant_sim import parameters as plant
+    from fsm_vibration import parameters as vibration
 
     return {
-        'controller': [*controller_specs(ControllerConfig()), *CTL_NODE],
-        'plant_sim': plant_specs(),
-        'vibration': vibration_specs(),
-        'analysis': list(ANALYSIS_PARAMS),
+        'controller': list(controller.parameter_specs()),
+        'plant_sim': list(plant.parameter_specs()),
+        'vibration': list(vibration.parameter_specs()),
+        'analysis': list(analysis.parameter_specs()),
     }
 
 
-def _core_names() -> frozenset[str]:
-    from fsm_control import ControllerConfig
-    from fsm_control.node import controller_specs
+def _builders() -> dict[str, ConfigBuilder]:
+    """Node name -> its core's flat-parameter mapping (node-level names are no core's)."""
+    from fsm_control.parameters import config_from_params
+    from fsm_plant_sim.parameters import CORE_SPECS as PLANT
+    from fsm_plant_sim.parameters import plant_config_from_params
+    from fsm_vibration.parameters import CORE_SPECS as VIBRATION
+    from fsm_vibration.parameters import vibration_config_from_params
 
-    return frozenset(s.name for s in controller_specs(ControllerConfig()))
+    def only(names: frozenset[str], build: ConfigBuilder) -> ConfigBuilder:
+        def check(flat: Mapping[str, Any]) -> object:
+            return build(flat) if set(flat) <= names else None
+
+        return check
+
+    return {
+        'controller': config_from_params,
+        'plant_sim': only(frozenset(s.name for s in PLANT), plant_config_from_params),
+        'vibration': only(frozenset(s.name for s in VIBRATION), vibration_config_from_params),
+    }
 
 
 def render() -> str:
     """The Markdown reference."""
     specs = node_specs()
+    build = _builders()
 
     out = [
         '# Node parameters',
@@ -98,15 +113,15 @@ def render() -> str:
         'Every field of the controller configuration; each registered law adds its own `<mode>.*`',
         'section. Changes (including `mode`) take effect bumplessly from the next sample.',
         '',
-        *_table(specs['controller'], core=_core_names()),
+        *_table(specs['controller'], build['controller']),
         '',
         '## /fsm/plant_sim',
         '',
-        *_table(specs['plant_sim']),
+        *_table(specs['plant_sim'], build['plant_sim']),
         '',
         '## /fsm/vibration',
         '',
-        *_table(specs['vibration']),
+        *_table(specs['vibration'], build['vibration']),
     ]
     out += ['', '## /fsm/analysis', '', *_table(specs['analysis'])]
     return '\n'.join(out) + '\n'

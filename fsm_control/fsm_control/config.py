@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 from fsm_control.errors import ConfigError
-from fsm_control.model import DEFAULT_ALPHA, DEFAULT_MODEL, NominalModel
-from fsm_control.params import param
+from fsm_control.nominal import DEFAULT_ALPHA, DEFAULT_MODEL, NominalModel
+from fsm_msgs_py.paramspec import param
 
 AntiWindup = Literal['none', 'back_calculation', 'conditional_integration']
 ANTI_WINDUP: tuple[str, ...] = ('none', 'back_calculation', 'conditional_integration')

@@ -14,7 +14,6 @@ and counted; malformed messages are counted and dropped.
 
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -26,95 +25,16 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from fsm_control import ConfigError, ControllerConfig, ModeSwitcher
 from fsm_control.base import MEASUREMENT_LIMIT
-from fsm_msgs_py import cdr, convert, qos, runtime, topics
+from fsm_control.errors import ConfigError
+from fsm_control.parameters import NODE_SPECS, config_from_params, core_updates, parameter_specs
+from fsm_control.switching import ControllerConfig, ModeSwitcher
+from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError, FrameError
-from fsm_msgs_py.units import ACTUATOR_FRAME, MIRROR_FRAME
-
-NODE_PARAMS = (
-    runtime.ParamSpec(
-        name='watchdog_timeout',
-        default=0.2,
-        description='No valid measurement for this long -> 0 V',
-        unit='s',
-        min=1e-4,
-        max=60.0,
-    ),
-    runtime.ParamSpec(
-        name='lossless',
-        default=True,
-        description='Reliable subscriptions (lock-step); false: sensor-data QoS',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='measured_frame_id',
-        default=MIRROR_FRAME,
-        description=(
-            'Frame id a measurement must carry (others are dropped and counted: a wrong topic '
-            "wired into measured); '' accepts any"
-        ),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='state_every',
-        default=1,
-        description='Publish controller/state every N samples (0: never)',
-        min=0,
-        max=100000,
-    ),
-)
-
-
-def controller_specs(config: ControllerConfig) -> list[runtime.ParamSpec]:
-    """Parameter table of the controller, generated from the config dataclasses."""
-    specs = []
-    for name, value, info in config.params():
-        if name == 'dt':
-            specs.append(
-                runtime.ParamSpec(
-                    name='rate_hz',
-                    default=1.0 / value,
-                    description='Control rate',
-                    unit='Hz',
-                    min=1.0,
-                    read_only=True,
-                )
-            )
-            continue
-        specs.append(
-            runtime.ParamSpec(
-                name=name,
-                default=value,
-                description=info.description,
-                unit=info.unit,
-                min=info.min,
-                max=info.max,
-                choices=info.choices,
-                read_only=info.read_only,
-            )
-        )
-    return specs
-
-
-def _to_updates(values: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, value in values.items():
-        if name in (
-            'watchdog_timeout',
-            'lossless',
-            'state_every',
-            'measured_frame_id',
-            'use_sim_time',
-        ):
-            continue
-        if name == 'rate_hz':
-            out['dt'] = 1.0 / float(value)
-        elif name in ('model.num', 'model.den'):
-            out[name] = tuple(float(v) for v in value)
-        else:
-            out[name] = value
-    return out
+from fsm_msgs_py.units import ACTUATOR_FRAME
+from fsm_runtime import declare, lossless, qos_profiles, spin
+from fsm_runtime.diagnostics import ERROR, OK, WARN, Diagnostics
+from fsm_runtime.timing import IntervalStats
 
 
 def _node_supports(config: ControllerConfig) -> str | None:
@@ -133,10 +53,9 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__('controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        base = ControllerConfig()
-        values = runtime.declare(self, [*controller_specs(base), *NODE_PARAMS], checked=NODE_PARAMS)
+        values = declare.declare(self, parameter_specs(), checked=NODE_SPECS)
         try:
-            self.config = base.with_updates(_to_updates(values))
+            self.config = config_from_params(values)
         except ConfigError as exc:
             msg = f'invalid controller parameters: {exc}'
             raise SystemExit(msg) from exc
@@ -150,24 +69,26 @@ class ControllerNode(Node):
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
         self._pending: ControllerConfig | None = None
         self._lock = threading.Lock()
-        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
+        declare.on_set_parameters(self, self._validate, NODE_SPECS)
 
-        lossless = bool(values['lossless'])
+        reliable = bool(values['lossless'])
         self.pub_cmd = self.create_publisher(
-            Vector3Stamped, topics.COMMAND.name, qos.publisher_qos(topics.COMMAND)
+            Vector3Stamped, topics.COMMAND.name, qos_profiles.publisher_qos(topics.COMMAND)
         )
         self.pub_state = self.create_publisher(
             convert.message_class(topics.CONTROLLER_STATE),
             topics.CONTROLLER_STATE.name,
-            qos.publisher_qos(topics.CONTROLLER_STATE),
+            qos_profiles.publisher_qos(topics.CONTROLLER_STATE),
         )
-        self.pub_mode = self.create_publisher(String, topics.CONTROLLER_MODE.name, qos.LATCHED)
+        self.pub_mode = self.create_publisher(
+            String, topics.CONTROLLER_MODE.name, qos_profiles.publisher_qos(topics.CONTROLLER_MODE)
+        )
         # raw: the CDR bytes, decoded by fsm_msgs_py.cdr (the hot path, see cdr.py)
         self.create_subscription(
             Vector3Stamped,
             topics.MEASURED.name,
             self._on_measured,
-            qos.subscriber_qos(topics.MEASURED, lossless=lossless),
+            qos_profiles.subscriber_qos(topics.MEASURED, lossless=reliable),
             raw=True,
         )
         self.cmd_codec = cdr.Vector3Codec(ACTUATOR_FRAME)
@@ -175,7 +96,7 @@ class ControllerNode(Node):
             Vector3Stamped,
             topics.REFERENCE.name,
             self._on_reference,
-            qos.subscriber_qos(topics.REFERENCE, lossless=lossless),
+            qos_profiles.subscriber_qos(topics.REFERENCE, lossless=reliable),
         )
 
         self.reference = np.zeros(2)
@@ -193,8 +114,8 @@ class ControllerNode(Node):
         self.last_valid = np.full(2, time.monotonic())  # per axis
         self.faults = 0
         self.fault: str | None = None
-        self.compute = runtime.IntervalStats()
-        self.period = runtime.IntervalStats()
+        self.compute = IntervalStats()
+        self.period = IntervalStats()
         self._wd_timer: Any = None
         self._start_watchdog_timer()
         # Whether anyone listens to the state, from the graph, polled off the hot path. Not the
@@ -206,7 +127,7 @@ class ControllerNode(Node):
         self.create_timer(
             0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        self.diag = runtime.Diagnostics(
+        self.diag = Diagnostics(
             self, name=f'{self.get_fully_qualified_name()}', collect=self._diagnostics
         )
         self._publish_mode()
@@ -216,10 +137,7 @@ class ControllerNode(Node):
         )
 
     def _poll_state_listeners(self) -> None:
-        self.state_wanted = (
-            self.pub_state.get_subscription_count() > 0
-            or self.count_subscribers(topics.CONTROLLER_STATE.name) > 0
-        )
+        self.state_wanted = lossless.listened(self, self.pub_state, topics.CONTROLLER_STATE.name)
 
     def _start_watchdog_timer(self) -> None:
         """(Re)create the check timer: its period follows `watchdog_timeout` (a fifth of it)."""
@@ -233,7 +151,7 @@ class ControllerNode(Node):
 
     def _validate(self, updates: Mapping[str, Any]) -> str | None:
         local = {k: v for k, v in updates.items() if k in ('watchdog_timeout', 'state_every')}
-        core = _to_updates(updates)
+        core = core_updates(updates)
         with self._lock:
             base = self._pending or self.config
             try:
@@ -286,7 +204,7 @@ class ControllerNode(Node):
             if self.wrong_frame == 1:
                 self.get_logger().error(f'dropping measurements: {exc}')
             return
-        except (ContractError, struct.error):
+        except ContractError:
             self.malformed += 1
             return
         y = np.array((x, y_))
@@ -384,17 +302,17 @@ class ControllerNode(Node):
             **self.compute.summary('compute'),
         }
         if self.tripped:
-            return runtime.ERROR, 'watchdog: no valid measurement, command 0 V', values
+            return ERROR, 'watchdog: no valid measurement, command 0 V', values
         if self.fault is not None:
-            return runtime.ERROR, f'control law failed, command 0 V: {self.fault}', values
+            return ERROR, f'control law failed, command 0 V: {self.fault}', values
         if st.rejected_inputs or self.malformed or self.wrong_frame:
-            return runtime.WARN, 'rejected inputs (held last good command)', values
-        return runtime.OK, f'running {self.config.mode}', values
+            return WARN, 'rejected inputs (held last good command)', values
+        return OK, f'running {self.config.mode}', values
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (`fsm-controller`, `ros2 run fsm_control controller`)."""
-    return runtime.run(ControllerNode, args)
+    return spin.run(ControllerNode, args)
 
 
 if __name__ == '__main__':

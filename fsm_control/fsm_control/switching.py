@@ -20,8 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 from fsm_control.base import ControlLaw, NoConfig
 from fsm_control.config import LoopConfig
 from fsm_control.errors import ConfigError
-from fsm_control.params import ParamInfo, iter_params, replace_dotted
 from fsm_control.registry import law_class, modes
+from fsm_msgs_py.paramspec import ParamSpec, flatten, replace_dotted
 
 
 def default_sections() -> Mapping[str, Any]:
@@ -64,16 +64,17 @@ class ControllerConfig:
         """The config of `mode`'s own section (NoConfig if it has none)."""
         return self.sections.get(mode, NoConfig())
 
-    def params(self) -> Iterator[tuple[str, Any, ParamInfo]]:
-        """Every parameter as (dotted name, value, descriptor data)."""
-        yield (
-            'mode',
-            self.mode,
-            ParamInfo(description='Active control law, switched bumplessly', choices=modes()),
+    def params(self) -> Iterator[ParamSpec]:
+        """Every parameter, named by dotted path, with this config's value as its default."""
+        yield ParamSpec(
+            name='mode',
+            default=self.mode,
+            description='Active control law, switched bumplessly',
+            choices=modes(),
         )
-        yield from iter_params(self.loop)
+        yield from flatten(self.loop)
         for name, section in self.sections.items():
-            yield from iter_params(section, prefix=f'{name}.')
+            yield from flatten(section, prefix=f'{name}.')
 
     def with_updates(self, updates: Mapping[str, Any]) -> ControllerConfig:
         """A new, validated config with dotted-name updates; raises ConfigError (reason)."""

@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 from scipy import optimize
 
-from fsm_control.analysis import LoopAnalysis
 from fsm_control.config import LoopConfig, PidConfig
 from fsm_control.errors import ConfigError
 from fsm_control.laws.dob import QType
+from fsm_control.loop_analysis import LoopAnalysis
 from fsm_control.lti import DiscreteSS
 from fsm_control.registry import create
 

@@ -22,11 +22,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fsm_msgs_py.errors import MessageTypeError, NonFiniteError, ShapeError, StampError
-from fsm_msgs_py.topics import TopicSpec
+from fsm_msgs_py.topics import MODE_PREFIX, TopicSpec
 from fsm_msgs_py.units import AXES, MIRROR_FRAME, N_AXES, NS_PER_S
 
 _INT32_MAX = 2**31 - 1
-MODE_PREFIX = 'mode/'
 
 
 def message_class(spec: TopicSpec | str) -> Any:

@@ -8,6 +8,8 @@ from typing import Final, Literal
 QosKind = Literal['stream', 'latched', 'events', 'clock']
 
 DEFAULT_NAMESPACE: Final = '/fsm'
+#: Prefix of the mode entry in the names of `controller/state` (`CONTROLLER_STATE`).
+MODE_PREFIX: Final = 'mode/'
 
 
 @dataclass(frozen=True, kw_only=True)

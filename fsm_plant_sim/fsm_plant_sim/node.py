@@ -13,7 +13,6 @@ acceleration; stamps are the node's clock; timing statistics go to /diagnostics.
 
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from collections.abc import Mapping
@@ -25,94 +24,22 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from fsm_msgs_py import cdr, convert, qos, runtime, topics
+from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError
 from fsm_msgs_py.units import MIRROR_FRAME
-from fsm_plant_sim import MirrorPlant, PlantConfig, PlantError
-from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
-
-RUNTIME_PARAMS = {'sensor.noise_rms', 'coupling'}
-
-NODE_PARAMS = (
-    runtime.ParamSpec(
-        name='rate_hz',
-        default=5000.0,
-        description='Control (sample) rate',
-        unit='Hz',
-        min=1.0,
-        max=1e6,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='time_mode',
-        default='lockstep',
-        description='lockstep: advance when the command arrives; realtime: wall-clock timer',
-        choices=('lockstep', 'realtime'),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='seed',
-        default=0,
-        description='Seed of the sensor noise (same seed: same noise)',
-        min=0,
-        max=2**31 - 1,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='disturbance',
-        default='base_accel',
-        description='base_accel: wait for / use the vibration source; none: no disturbance',
-        choices=('base_accel', 'none'),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='duration_s',
-        default=0.0,
-        description='Stop after this much simulated time (0: run until stopped)',
-        unit='s',
-        min=0.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='wait_for_subscribers',
-        default=1,
-        description='Start only when measured has this many subscribers',
-        min=0,
-        max=100,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='resend_timeout',
-        default=0.5,
-        description='Lock-step: publish an unanswered sample again after this long',
-        unit='s',
-        min=0.01,
-        max=60.0,
-    ),
-    runtime.ParamSpec(
-        name='clock_every',
-        default=10,
-        description='Publish /clock every N samples (stamps carry every sample; /clock paces the vibration source and ROS time)',
-        min=1,
-        max=100000,
-    ),
+from fsm_plant_sim.errors import PlantError
+from fsm_plant_sim.parameters import (
+    CORE_SPECS,
+    NODE_SPECS,
+    parameter_specs,
+    plant_config_from_params,
 )
+from fsm_plant_sim.plant import MirrorPlant
+from fsm_runtime import declare, lossless, qos_profiles, spin
+from fsm_runtime.diagnostics import OK, WARN, Diagnostics
+from fsm_runtime.timing import IntervalStats
 
-
-def _specs() -> list[runtime.ParamSpec]:
-    defaults = plant_params(PlantConfig())
-    specs = list(NODE_PARAMS)
-    for name, (desc, unit) in PLANT_PARAMS.items():
-        specs.append(
-            runtime.ParamSpec(
-                name=name,
-                default=defaults[name],
-                description=desc,
-                unit=unit,
-                read_only=name not in RUNTIME_PARAMS,
-            )
-        )
-    return specs
+_CORE_NAMES = frozenset(s.name for s in CORE_SPECS)
 
 
 class PlantNode(Node):
@@ -120,7 +47,7 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__('plant_sim', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, _specs(), checked=NODE_PARAMS)
+        values = declare.declare(self, parameter_specs(), checked=NODE_SPECS)
         self.rate = float(values['rate_hz'])
         self.dt = 1.0 / self.rate
         self.lockstep = values['time_mode'] == 'lockstep'
@@ -134,27 +61,29 @@ class PlantNode(Node):
         self.clock_every = int(values['clock_every'])
         self.clock_k = -1  # the sample of the last /clock published
         try:
-            self.config = plant_config_from_params({k: values[k] for k in PLANT_PARAMS})
+            self.config = plant_config_from_params({s.name: values[s.name] for s in CORE_SPECS})
         except PlantError as exc:
             msg = f'invalid plant parameters: {exc}'
             raise SystemExit(msg) from exc
         self.seed = int(values['seed'])
         self.plant = MirrorPlant(config=self.config, dt=self.dt, n_axes=2, seeds=(self.seed,))
         self.coupling = np.asarray(self.config.coupling)
-        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
+        declare.on_set_parameters(self, self._validate, NODE_SPECS)
         self.finished = threading.Event()
 
         self.pub_meas = self.create_publisher(
-            Vector3Stamped, topics.MEASURED.name, qos.publisher_qos(topics.MEASURED)
+            Vector3Stamped, topics.MEASURED.name, qos_profiles.publisher_qos(topics.MEASURED)
         )
-        self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK.name, qos.CLOCK)
-        lossless = self.lockstep
+        self.pub_clock = self.create_publisher(
+            ClockMsg, topics.CLOCK.name, qos_profiles.publisher_qos(topics.CLOCK)
+        )
+        reliable = self.lockstep
         # raw: the CDR bytes, decoded by fsm_msgs_py.cdr (the hot path, see cdr.py)
         self.create_subscription(
             Vector3Stamped,
             topics.COMMAND.name,
             self._on_command,
-            qos.subscriber_qos(topics.COMMAND, lossless=lossless),
+            qos_profiles.subscriber_qos(topics.COMMAND, lossless=reliable),
             raw=True,
         )
         if self.use_accel:
@@ -162,7 +91,7 @@ class PlantNode(Node):
                 AccelStamped,
                 topics.BASE_ACCEL.name,
                 self._on_accel,
-                qos.subscriber_qos(topics.BASE_ACCEL, lossless=lossless),
+                qos_profiles.subscriber_qos(topics.BASE_ACCEL, lossless=reliable),
                 raw=True,
             )
         self.meas_codec = cdr.Vector3Codec(MIRROR_FRAME)
@@ -172,7 +101,7 @@ class PlantNode(Node):
         self.latest_cmd = np.zeros((1, 2))
         self.pending_cmd: np.ndarray | None = None
         self.started = False
-        self.ready_since: float | None = None
+        self.settle = lossless.Settle()
         self.last_progress = time.monotonic()
         self.resends = 0
         self.stale_commands = 0
@@ -180,14 +109,14 @@ class PlantNode(Node):
         self.bad_accels = 0
         self.late_accels = 0
         self.missed_cycles = 0
-        self.period = runtime.IntervalStats()
-        self.latency = runtime.IntervalStats()
+        self.period = IntervalStats()
+        self.latency = IntervalStats()
         self.steps_t0 = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.start_timer = self.create_timer(0.02, self._try_start, clock=steady)
         if self.lockstep:
             self.create_timer(min(0.1, self.resend_timeout / 2), self._resend, clock=steady)
-        self.diag = runtime.Diagnostics(
+        self.diag = Diagnostics(
             self, name=self.get_fully_qualified_name(), collect=self._diagnostics
         )
         self.get_logger().info(
@@ -202,7 +131,7 @@ class PlantNode(Node):
         return round(k * 1e9 / self.rate)
 
     def _validate(self, updates: Mapping[str, Any]) -> str | None:
-        plant_updates = {k: v for k, v in updates.items() if k in PLANT_PARAMS}
+        plant_updates = {k: v for k, v in updates.items() if k in _CORE_NAMES}
         if plant_updates:
             try:
                 new = plant_config_from_params(plant_updates, base=self.config)
@@ -230,26 +159,14 @@ class PlantNode(Node):
         self.current_stamp = stamp
         self.last_progress = time.monotonic()
 
-    def _ready(self) -> bool:
-        if self.pub_meas.get_subscription_count() < self.wait_subs:
-            return False
-        if self.count_publishers(topics.COMMAND.name) < 1:
-            return False
-        return not (self.use_accel and self.count_publishers(topics.BASE_ACCEL.name) < 1)
-
     def _try_start(self) -> None:
         if self.started:
             return
-        if not self._ready():
-            self.ready_since = None
-            return
-        # Discovery is two-sided: the writer can see a reader a moment before the reader has
-        # matched the writer. Waiting until the graph has looked complete for a little while
-        # keeps the first samples from being sent into that gap.
-        now = time.monotonic()
-        if self.ready_since is None:
-            self.ready_since = now
-        if now - self.ready_since < 0.25:
+        needed = [topics.COMMAND.name, *([topics.BASE_ACCEL.name] if self.use_accel else [])]
+        complete = lossless.graph_complete(
+            self, subscribers=[(self.pub_meas, self.wait_subs)], publishers=needed
+        )
+        if not self.settle.update(complete):
             return
         self.started = True
         self.start_timer.cancel()
@@ -265,7 +182,7 @@ class PlantNode(Node):
     def _on_command(self, data: bytes) -> None:
         try:
             stamp, ux, uy = cdr.decode_vector3_unchecked(data, 'command')
-        except (ContractError, struct.error):
+        except ContractError:
             self.bad_commands += 1
             return
         u = np.array([[ux, uy]])
@@ -285,7 +202,7 @@ class PlantNode(Node):
     def _on_accel(self, data: bytes) -> None:
         try:
             stamp, ax, ay = cdr.decode_accel_xy(data)
-        except (ContractError, struct.error):
+        except ContractError:
             self.bad_accels += 1
             return
         a = np.array((ax, ay))
@@ -339,7 +256,7 @@ class PlantNode(Node):
 
     def _tick(self) -> None:
         now = time.perf_counter()
-        last = self.period._last
+        last = self.period.last
         if last is not None:
             # a tick that comes k periods late stands for k-1 missed cycles
             self.missed_cycles += max(0, round((now - last) / self.dt) - 1)
@@ -370,13 +287,13 @@ class PlantNode(Node):
         }
         if not self.started:
             return (
-                runtime.WARN,
+                WARN,
                 'waiting for the graph (subscribers / command / base_accel)',
                 values,
             )
         if self.lockstep and time.monotonic() - self.last_progress > 2 * self.resend_timeout:
-            return runtime.WARN, 'lock-step stalled: waiting for command or base_accel', values
-        return runtime.OK, 'running', values
+            return WARN, 'lock-step stalled: waiting for command or base_accel', values
+        return OK, 'running', values
 
     def close(self) -> None:
         """Log the totals."""
@@ -387,7 +304,7 @@ class PlantNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (`fsm-plant-sim`, `ros2 run fsm_plant_sim plant_sim`)."""
-    return runtime.run(PlantNode, args)
+    return spin.run(PlantNode, args)
 
 
 if __name__ == '__main__':

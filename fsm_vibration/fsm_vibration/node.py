@@ -23,117 +23,39 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from fsm_msgs_py import cdr, convert, qos, runtime, topics
+from fsm_bag import BagError, open_bag, read_accel, topic_for
+from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.units import BASE_FRAME
+from fsm_runtime import declare, qos_profiles, spin
+from fsm_runtime.diagnostics import OK, WARN, Diagnostics
 from fsm_vibration.errors import VibrationError
-from fsm_vibration.params import VIBRATION_PARAMS, vibration_config_from_params, vibration_params
-from fsm_vibration.replay import Recording, ReplayStream
-from fsm_vibration.source import ReplayConfig, ReplaySource, VibrationConfig, VibrationSource
-
-NODE_PARAMS = (
-    runtime.ParamSpec(
-        name='rate_hz',
-        default=5000.0,
-        description='Sample rate (the plant rate)',
-        unit='Hz',
-        min=1.0,
-        max=1e6,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='time_mode',
-        default='lockstep',
-        description='lockstep: follow /clock; realtime: wall-clock timer',
-        choices=('lockstep', 'realtime'),
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='enabled',
-        default=True,
-        description='Publish the vibration (false: zeros, the series keeps advancing)',
-    ),
-    runtime.ParamSpec(
-        name='gain',
-        default=1.0,
-        description='Scale of the published acceleration',
-        min=0.0,
-        max=1e3,
-    ),
-    runtime.ParamSpec(
-        name='lead_s',
-        default=0.05,
-        description='Lock-step: publish this far ahead of /clock',
-        unit='s',
-        min=0.001,
-        max=10.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='block_s',
-        default=0.01,
-        description='Real-time: publish period and block length',
-        unit='s',
-        min=0.0005,
-        max=1.0,
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='replay',
-        default='',
-        description='Replay a recording instead: CSV of table acceleration (t, ax, ay[, az]) or a bag with base_accel',
-        read_only=True,
-    ),
-    runtime.ParamSpec(
-        name='replay_loop', default=False, description='Loop the recording', read_only=True
-    ),
+from fsm_vibration.parameters import (
+    CORE_SPECS,
+    NODE_SPECS,
+    parameter_specs,
+    vibration_config_from_params,
 )
-
-
-def _specs() -> list[runtime.ParamSpec]:
-    defaults = vibration_params(VibrationConfig())
-    specs = list(NODE_PARAMS)
-    for name, (desc, unit) in VIBRATION_PARAMS.items():
-        specs.append(
-            runtime.ParamSpec(
-                name=name, default=defaults[name], description=desc, unit=unit, read_only=True
-            )
-        )
-    return specs
+from fsm_vibration.replay import Recording, ReplayStream
+from fsm_vibration.source import ReplayConfig, ReplaySource, VibrationSource
 
 
 def recording_from_bag(path: str) -> Recording:
     """The `base_accel` topic of a rosbag2 MCAP bag as a recording (already at the mirror base).
 
-    Read with the `mcap` reader and decoded by rclpy itself (the message bytes are exactly
-    what a publisher sent), in log-time order across split files.
+    Read through `fsm_bag` (split files, log-time order; a killed recording needs
+    `fsm-bag recover` first), under whatever namespace it was recorded.
     """
-    from mcap.reader import make_reader
-    from rclpy.serialization import deserialize_message
-
-    p = Path(path)
-    files = sorted(p.glob('*.mcap')) if p.is_dir() else [p]
-    if not files:
-        msg = f'{path}: no .mcap file to replay'
-        raise VibrationError(msg)
-    samples: list[tuple[int, float, float, float]] = []
-    for file in files:
-        try:
-            with file.open('rb') as fh:
-                for _, channel, message in make_reader(fh).iter_messages():
-                    if channel.topic.rsplit('/', 1)[-1] != topics.BASE_ACCEL.name:
-                        continue
-                    m = deserialize_message(message.data, AccelStamped)
-                    lin = m.accel.linear
-                    samples.append((convert.time_to_ns(m.header.stamp), lin.x, lin.y, lin.z))
-        except Exception as exc:
-            msg = f'{file}: cannot read the bag ({exc}); a killed recording needs fsm-bag recover'
-            raise VibrationError(msg) from exc
-    if len(samples) < 2:
+    try:
+        with open_bag(path) as bag:
+            series = read_accel(bag, topic_for(bag, topics.BASE_ACCEL))
+    except BagError as exc:
+        raise VibrationError(str(exc)) from exc
+    if len(series) < 2:
         msg = f'{path}: no base_accel samples to replay'
         raise VibrationError(msg)
-    samples.sort()
-    t = np.array([s[0] for s in samples], dtype=float) * 1e-9
-    return Recording(t=t - t[0], accel=np.array([s[1:] for s in samples]), source=path)
+    order = np.argsort(series.stamp_ns, kind='stable')
+    t = series.stamp_ns[order].astype(float) * 1e-9
+    return Recording(t=t - t[0], accel=series.linear[order], source=path)
 
 
 class VibrationNode(Node):
@@ -141,7 +63,7 @@ class VibrationNode(Node):
 
     def __init__(self) -> None:
         super().__init__('vibration', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = runtime.declare(self, _specs(), checked=NODE_PARAMS)
+        values = declare.declare(self, parameter_specs(), checked=NODE_SPECS)
         self.rate = float(values['rate_hz'])
         self.dt = 1.0 / self.rate
         self.lockstep = values['time_mode'] == 'lockstep'
@@ -154,15 +76,15 @@ class VibrationNode(Node):
         except VibrationError as exc:
             msg = f'invalid vibration parameters: {exc}'
             raise SystemExit(msg) from exc
-        runtime.on_set_parameters(self, self._validate, NODE_PARAMS)
+        declare.on_set_parameters(self, self._validate, NODE_SPECS)
         self.finished = threading.Event()
-        # No ack wait at shutdown (runtime.ACK_WAIT_S): what is still queued lies beyond the
+        # No ack wait at shutdown (fsm_runtime.lossless.ACK_WAIT_S): what is still queued lies beyond the
         # plant's last sample (the source runs a lead ahead), and at its background priority
         # on a loaded machine the wait would cost it fsm-launch's stop budget.
         self.ack_wait_s = 0.0
         self.codec = cdr.AccelCodec(BASE_FRAME)
         self.pub = self.create_publisher(
-            AccelStamped, topics.BASE_ACCEL.name, qos.publisher_qos(topics.BASE_ACCEL)
+            AccelStamped, topics.BASE_ACCEL.name, qos_profiles.publisher_qos(topics.BASE_ACCEL)
         )
         self.next_index = 0
         self.clock_index = -1
@@ -171,7 +93,12 @@ class VibrationNode(Node):
         self.published = 0
         self.exhausted = False
         if self.lockstep:
-            self.create_subscription(ClockMsg, topics.CLOCK.name, self._on_clock, qos.CLOCK)
+            self.create_subscription(
+                ClockMsg,
+                topics.CLOCK.name,
+                self._on_clock,
+                qos_profiles.subscriber_qos(topics.CLOCK),
+            )
             self.create_timer(0.02, self._top_up, clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.t0_ns: int | None = None
@@ -180,7 +107,7 @@ class VibrationNode(Node):
                 self._realtime_block,
                 clock=Clock(clock_type=ClockType.STEADY_TIME),
             )
-        self.diag = runtime.Diagnostics(
+        self.diag = Diagnostics(
             self, name=self.get_fully_qualified_name(), collect=self._diagnostics
         )
         self.get_logger().info(
@@ -196,14 +123,14 @@ class VibrationNode(Node):
                 self.describe = f'replay of bag {replay}'
                 return ReplayStream(rec, dt=self.dt, n_axes=2, loop=bool(values['replay_loop']))
             # A CSV holds table acceleration: it goes through the same mount as the profile.
-            cfg = vibration_config_from_params({k: values[k] for k in VIBRATION_PARAMS})
+            cfg = vibration_config_from_params({s.name: values[s.name] for s in CORE_SPECS})
             self.describe = f'replay of {replay}'
             return ReplaySource(
                 config=ReplayConfig(path=replay, loop=bool(values['replay_loop']), mount=cfg.mount),
                 dt=self.dt,
                 n_axes=2,
             )
-        cfg = vibration_config_from_params({k: values[k] for k in VIBRATION_PARAMS})
+        cfg = vibration_config_from_params({s.name: values[s.name] for s in CORE_SPECS})
         self.describe = f'profile {cfg.profile}, seed {cfg.seed}'
         return VibrationSource(config=cfg, dt=self.dt, n_axes=2)
 
@@ -296,13 +223,13 @@ class VibrationNode(Node):
             'lead_samples': self.next_index - max(self.clock_index, 0) if self.lockstep else 0,
         }
         if self.exhausted:
-            return runtime.WARN, 'recording exhausted: publishing nothing', values
-        return runtime.OK, 'publishing' if self.enabled else 'disabled (zeros)', values
+            return WARN, 'recording exhausted: publishing nothing', values
+        return OK, 'publishing' if self.enabled else 'disabled (zeros)', values
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point (`fsm-vibration`, `ros2 run fsm_vibration vibration_source`)."""
-    return runtime.run(VibrationNode, args)
+    return spin.run(VibrationNode, args)
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ import rclpy
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from fsm_msgs_py import qos
+from fsm_runtime import qos_profiles
 
 
 def main() -> None:
@@ -33,8 +33,8 @@ def main() -> None:
     args = p.parse_args()
     rclpy.init()
     node = rclpy.create_node('stream_publisher')
-    meas = node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
-    cmd = node.create_publisher(Vector3Stamped, '/fsm/command', qos.STREAM_PUB)
+    meas = node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
+    cmd = node.create_publisher(Vector3Stamped, '/fsm/command', qos_profiles.STREAM_PUB)
     while min(meas.get_subscription_count(), cmd.get_subscription_count()) < args.subscribers:
         time.sleep(0.01)
     print('READY', flush=True)

@@ -16,18 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fsm_analysis.bag import BagWriter, BagWriterOptions, open_bag
 from fsm_analysis.bag_analysis import AnalysisOptions, analyze_bag, result_document
 from fsm_analysis.cli.analyze import main
 from fsm_analysis.engine import Trace, simulate
 from fsm_analysis.metrics import mean_metrics
 from fsm_analysis.scenario import load_scenario
-from fsm_analysis.synthetic import (
-    encode_controller_state,
-    encode_parameter_event,
-    encode_vector3_stamped,
-    write_trace_bag,
-)
+from fsm_analysis.synthetic import encode_parameter_event, write_trace_bag
+from fsm_bag import BagWriter, BagWriterOptions, open_bag
+from fsm_msgs_py.cdr import encode_controller_state, encode_vector3_stamped
 from fsm_vibration import Coupling, VibrationSource
 
 N = 8000  # 1.6 s at 5 kHz

@@ -16,7 +16,7 @@ from fsm_analysis.live import (
     asd_peak,
     format_stats,
 )
-from fsm_analysis.synthetic import encode_vector3_stamped
+from fsm_msgs_py.cdr import encode_vector3_stamped
 from fsm_msgs_py.convert import matrix_to_multiarray, multiarray_to_matrix
 
 DT_NS = 200_000  # 5 kHz

@@ -33,12 +33,13 @@ import pytest
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 
-from fsm_analysis.bag import open_bag, read_accel, read_vector3
-from fsm_analysis.bag.qos import Reliability
-from fsm_analysis.bag_analysis import analyze_bag, decode_message
+from fsm_analysis.bag_analysis import analyze_bag
 from fsm_analysis.experiment import run_experiment
 from fsm_analysis.scenario import load_scenario
-from fsm_bringup.params import node_params, to_ros_yaml
+from fsm_bag import open_bag, read_accel, read_vector3
+from fsm_bag.messages import decode_message
+from fsm_bag.stored_qos import Reliability
+from fsm_bringup.paramfile import node_params, to_ros_yaml
 
 pytestmark = [
     pytest.mark.ros,
@@ -57,8 +58,10 @@ ENV = {**os.environ, 'PYTHONOPTIMIZE': '1'}
 
 
 def _kit() -> ModuleType:
-    """The three independent readers of the bag tests (tests/fsm_analysis/bag/conftest.py)."""
-    spec = importlib.util.spec_from_file_location('fsm_bag_readers', HERE / 'bag' / 'conftest.py')
+    """The three independent readers of the bag tests (tests/fsm_bag/conftest.py)."""
+    spec = importlib.util.spec_from_file_location(
+        'fsm_bag_readers', HERE.parent / 'fsm_bag' / 'conftest.py'
+    )
     assert spec is not None
     assert spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -440,7 +443,7 @@ def test_a_recorder_that_joins_late_gets_the_streams_history_a_loop_subscriber_d
     import rclpy
     from geometry_msgs.msg import Vector3Stamped
 
-    from fsm_msgs_py import qos
+    from fsm_runtime import qos_profiles
 
     n = 1000  # < STREAM_DEPTH
     pub = procs.start(
@@ -458,7 +461,7 @@ def test_a_recorder_that_joins_late_gets_the_streams_history_a_loop_subscriber_d
         Vector3Stamped,
         '/fsm/measured',
         lambda m: seen.append(int(m.vector.x)),
-        qos.STREAM_SUB_LOSSLESS,
+        qos_profiles.STREAM_SUB_LOSSLESS,
     )
     bag = tmp_path / 'bag'
     rec = procs.start(

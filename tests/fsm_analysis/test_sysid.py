@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fsm_analysis.scenario import controller_from_params, load_scenario
+from fsm_analysis.scenario import load_scenario
 from fsm_analysis.sysid import (
     IdentifiedModel,
     SimulatedSweep,
@@ -26,12 +26,13 @@ from fsm_analysis.sysid import (
     result_dict,
     simulate_sweep,
 )
-from fsm_analysis.sysid_bag import read_sweep_bag, write_sweep_bag
+from fsm_analysis.sysid.bag import read_sweep_bag, write_sweep_bag
 from fsm_control import LoopAnalysis, LoopConfig, NominalModel, create, nominal_plant
 from fsm_control.laws.excitation import ExciteConfig
-from fsm_control.model import DEFAULT_MODEL
+from fsm_control.nominal import DEFAULT_MODEL
+from fsm_control.parameters import config_from_params
 from fsm_plant_sim.config import Resonance
-from fsm_plant_sim.params import plant_config_from_params
+from fsm_plant_sim.parameters import plant_config_from_params
 
 SCENARIO = load_scenario('paper-static')  # equation (1), 5 kHz, sensor noise 1.62 urad RMS
 TRUE = (455000.0, 32.5, 77000.0)
@@ -163,7 +164,7 @@ def test_outputs_load_into_the_plant_simulator_and_the_controller(
     plant = plant_config_from_params(doc['/fsm/plant_sim']['ros__parameters'])
     assert plant.model.num == res.model.num
     assert plant.model.den == res.model.den
-    ctl = controller_from_params(doc['/fsm/controller']['ros__parameters'])
+    ctl = config_from_params(doc['/fsm/controller']['ros__parameters'])
     assert ctl.loop.model.num == res.controller_model.num
     assert ctl.loop.feedback.alpha == pytest.approx(res.feedback.alpha)
     data = result_dict(res)
@@ -230,7 +231,7 @@ def test_record_validation() -> None:
 @pytest.mark.parametrize('latency', [0, 2])
 def test_exact_discrete_model_is_the_simulators(model: IdentifiedModel, latency: int) -> None:
     """The identification's period model equals `fsm_plant_sim.linear_plant` (what it loads)."""
-    from fsm_analysis.sysid import _plant_config, simulate_output
+    from fsm_analysis.sysid.discrete import _plant_config, simulate_output
     from fsm_plant_sim.model import linear_plant
 
     dt = 2e-4

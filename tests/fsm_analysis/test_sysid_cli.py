@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 import yaml
 
-from fsm_analysis.bag import BagWriter, contract_qos
 from fsm_analysis.cli.sysid import main
 from fsm_analysis.engine import simulate
+from fsm_analysis.errors import SysIdError
 from fsm_analysis.scenario import load_scenario
-from fsm_analysis.sysid import SweepRecord, SysIdError, identify
-from fsm_analysis.sysid_bag import encode_vector3_stamped, write_sweep_bag
+from fsm_analysis.sysid import SweepRecord, identify
+from fsm_analysis.sysid.bag import write_sweep_bag
+from fsm_bag import BagWriter, contract_qos
+from fsm_msgs_py.cdr import encode_vector3_stamped
 
 BIN = Path(sys.executable).parent
 

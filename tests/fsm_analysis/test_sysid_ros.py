@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from fsm_analysis.sysid import identify
-from fsm_analysis.sysid_bag import read_sweep_bag
+from fsm_analysis.sysid.bag import read_sweep_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fsm_bringup.launch import params_warnings
-from fsm_bringup.params import read_ros_yaml
+from fsm_bringup.paramfile import read_ros_yaml
 
 
 def test_a_misspelt_node_or_parameter_is_named(tmp_path: Path) -> None:

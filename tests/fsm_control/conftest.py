@@ -2,7 +2,7 @@
 
 `Mirror` is the plant every closed-loop test runs against: the nominal model of paper eq. (1),
 k / (s^2 + b1 s + b0), discretized exactly (zero-order hold, scipy's `cont2discrete`, not
-`fsm_control.analysis`), with whole-sample command and measurement latencies:
+`fsm_control.loop_analysis`), with whole-sample command and measurement latencies:
 
     at sample k the sensor reports theta_{k - meas_delay} (and its velocity); the law answers
     u_k; over [k, k+1) the mirror is driven by u_{k - cmd_delay} + d_k.

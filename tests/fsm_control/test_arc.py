@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fsm_control import ControllerConfig, LoopAnalysis, LoopConfig, ModeSwitcher, create
-from fsm_control.analysis import nominal_plant
 from fsm_control.laws.arc import ArcConfig, arc_model
+from fsm_control.loop_analysis import nominal_plant
 
 LOOP = LoopConfig()
 JN = arc_model(LOOP, ArcConfig())[0]

@@ -24,7 +24,7 @@ from fsm_control import (
 )
 from fsm_control.laws.arc import ArcConfig
 from fsm_control.laws.dob import DobConfig
-from fsm_control.params import param_info
+from fsm_msgs_py.paramspec import field_spec
 
 
 def raises(message: str) -> pytest.RaisesContext[ConfigError]:
@@ -184,7 +184,7 @@ def test_updates_by_dotted_name() -> None:
 
 def test_every_parameter_has_a_descriptor() -> None:
     config = ControllerConfig()
-    names = [name for name, _, _ in config.params()]
+    names = [spec.name for spec in config.params()]
     assert len(names) == len(set(names))
     assert names[0] == 'mode'
     for name in (
@@ -201,14 +201,14 @@ def test_every_parameter_has_a_descriptor() -> None:
         'model.den',
     ):
         assert name in names
-    for name, value, info in config.params():
-        assert info.description, name
-        if info.choices and name != 'mode':
-            assert value in info.choices, name
-    assert param_info(PidConfig, 'p').unit == 'V/rad'
-    assert param_info(LoopConfig, 'dt').read_only
+    for spec in config.params():
+        assert spec.description, spec.name
+        if spec.choices and spec.name != 'mode':
+            assert spec.default in spec.choices, spec.name
+    assert field_spec(PidConfig, 'p').unit == 'V/rad'
+    assert field_spec(LoopConfig, 'dt').read_only
     # Every value in the tree can be set back through with_updates (round trip).
-    flat = {name: value for name, value, _ in config.params()}
+    flat = {spec.name: spec.default for spec in config.params()}
     again = config.with_updates(flat)
     assert again == config
 

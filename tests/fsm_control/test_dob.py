@@ -17,8 +17,8 @@ import pytest
 from scipy import signal
 
 from fsm_control import ControllerConfig, LoopAnalysis, LoopConfig, ModeSwitcher, create
-from fsm_control.analysis import nominal_plant
 from fsm_control.laws.dob import DobConfig, q_filter
+from fsm_control.loop_analysis import nominal_plant
 
 LOOP = LoopConfig()
 DT = LOOP.dt

@@ -26,7 +26,7 @@ from fsm_control.laws.excitation import (
     excitation_signal,
     excitation_table,
 )
-from fsm_control.model import DEFAULT_MODEL
+from fsm_control.nominal import DEFAULT_MODEL
 from fsm_plant_sim import PlantConfig
 from fsm_plant_sim.config import SensorConfig
 
@@ -49,7 +49,7 @@ def _open_loop(config: ExciteConfig, n: int, *, loop: LoopConfig | None = None) 
 def test_registered_with_its_own_section() -> None:
     assert 'excite' in modes()
     assert law_class('excite') is ExcitationLaw
-    names = {name for name, _, _ in ControllerConfig().params()}
+    names = {spec.name for spec in ControllerConfig().params()}
     # Every field of the section is a controller parameter (the node declares them all).
     for f in dataclasses.fields(ExciteConfig):
         assert f'excite.{f.name}' in names

@@ -27,10 +27,10 @@ from fsm_control import (
     modes,
     registry,
 )
-from fsm_control.analysis import nominal_plant
 from fsm_control.base import FloatArray
-from fsm_control.params import param
+from fsm_control.loop_analysis import nominal_plant
 from fsm_control.registry import mode_for_id, register
+from fsm_msgs_py.paramspec import param
 
 
 def test_the_paper_modes_are_registered_in_id_order() -> None:
@@ -117,7 +117,7 @@ def test_a_law_registered_at_runtime_works_everywhere(tiny, mirror_cls, sim) -> 
     assert modes()[-1] == 'tiny'  # highest id
     config = ControllerConfig(mode='pid')
     assert config.section('tiny') == TinyConfig()
-    assert any(name == 'tiny.g' for name, _, _ in config.params())
+    assert any(spec.name == 'tiny.g' for spec in config.params())
     with pytest.raises(ConfigError, match=r'tiny\.g must be >= 0, got -1'):
         config.with_updates({'tiny.g': -1.0})
     # Switch pid -> tiny -> arc under a constant disturbance: the command never jumps.

@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from fsm_control import LoopAnalysis, LoopConfig, PidConfig, create
-from fsm_control.analysis import nominal_plant
 from fsm_control.laws.arc import ArcConfig, arc_model
 from fsm_control.laws.dob import DobConfig
+from fsm_control.loop_analysis import nominal_plant
 from fsm_control.tuning import (
     ADDON_MS,
     PID_MS,

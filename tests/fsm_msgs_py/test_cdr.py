@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from hypothesis import given
@@ -121,3 +122,112 @@ def test_the_frame_is_checked_when_asked() -> None:
         wrong = cdr.Vector3Codec(other).encode(1.0, 2.0, 5)
         with pytest.raises(FrameError, match=f"frame '{other}', expected 'fsm_mirror'"):
             cdr.decode_vector3_unchecked(wrong, 'measured', b'fsm_mirror')
+
+
+# -- the vectorized codecs and the JointState layout, against rosbags (both byte orders) -----
+
+names = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126), max_size=12)
+
+
+def _rosbags_joint_state(stamp: int, frame: str, joint: list[str], arrays: list[list[float]]):
+    sec, nanosec = divmod(stamp, 10**9)
+    header = TS.types['std_msgs/msg/Header'](
+        stamp=TS.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame
+    )
+    pos, vel, eff = (np.asarray(a, dtype=np.float64) for a in arrays)
+    return TS.types['sensor_msgs/msg/JointState'](
+        header=header, name=joint, position=pos, velocity=vel, effort=eff
+    )
+
+
+@given(
+    rows=st.lists(st.tuples(stamps, st.tuples(finite, finite, finite)), min_size=1, max_size=20),
+    frame=frames,
+    little=st.booleans(),
+)
+def test_vectorized_stamped_codecs_agree_with_rosbags(rows, frame: str, little: bool) -> None:
+    t = [r[0] for r in rows]
+    xyz = np.array([r[1] for r in rows])
+    encoded = cdr.encode_vector3_stamped(t, xyz, frame)
+    for data, (stamp, v) in zip(encoded, rows, strict=True):
+        msg = TS.deserialize_cdr(data, 'geometry_msgs/msg/Vector3Stamped')
+        assert (msg.vector.x, msg.vector.y, msg.vector.z) == v
+        assert msg.header.frame_id == frame
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == stamp
+    # decode what rosbags writes, in either byte order
+    theirs = [
+        bytes(
+            TS.serialize_cdr(
+                TS.deserialize_cdr(d, 'geometry_msgs/msg/Vector3Stamped'),
+                'geometry_msgs/msg/Vector3Stamped',
+                little_endian=little,
+            )
+        )
+        for d in encoded
+    ]
+    block = cdr.decode_stamped(theirs, 3, 'Vector3Stamped')
+    assert block.stamp_ns.tolist() == t
+    assert np.array_equal(block.values, xyz)
+    assert [block.frame_ids[i] for i in block.frame_index] == [frame] * len(rows)
+    assert cdr.header_stamps(theirs).tolist() == t
+    assert [cdr.header_stamp(d) for d in theirs] == t
+
+
+@given(
+    stamp=stamps,
+    frame=frames,
+    joint=st.lists(names, max_size=5),
+    little=st.booleans(),
+    data=st.data(),
+)
+def test_joint_state_decoding_agrees_with_rosbags(stamp, frame, joint, little, data) -> None:
+    arrays = [data.draw(st.lists(finite, max_size=6)) for _ in range(3)]
+    msg = _rosbags_joint_state(stamp, frame, joint, arrays)
+    raw = bytes(TS.serialize_cdr(msg, 'sensor_msgs/msg/JointState', little_endian=little))
+    row = cdr.decode_joint_state(raw)
+    assert row == (stamp, frame, tuple(joint), *(tuple(a) for a in arrays))
+
+
+def test_joint_states_and_the_controller_state_encode_what_rosbags_reads() -> None:
+    stamps_ns = [0, 200_000, 400_000, 600_000]
+    modes = ['pid', 'pid', 'arc', 'pid']
+    err = np.array([[1e-6, -2e-6], [3e-6, 4e-6], [5e-6, 6e-6], [7e-6, 8e-6]])
+    dist = -err
+    encoded = cdr.encode_controller_state(stamps_ns, modes, [0, 0, 2, 0], err, None, dist)
+    for i, data in enumerate(encoded):
+        msg = TS.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+        assert list(msg.name) == ['tip', 'tilt', f'mode/{modes[i]}']
+        assert msg.position.tolist() == [*err[i], [0, 0, 2, 0][i]]
+        assert msg.velocity.tolist() == [0.0, 0.0, 0.0]
+        assert msg.effort.tolist() == [*dist[i], 0.0]
+        assert msg.header.frame_id == 'fsm_mirror'
+        # and rclpy's message equals the contract converter's reading of it
+        state = convert.msg_to_state(
+            deserialize_message(data, convert.message_class('sensor_msgs/msg/JointState'))
+        )
+        assert state.mode == modes[i]
+        assert state.stamp_ns == stamps_ns[i]
+    got_stamps, got_modes = cdr.controller_modes(encoded)
+    assert got_stamps.tolist() == stamps_ns
+    assert got_modes == modes
+    with pytest.raises(MessageTypeError, match='names must be'):
+        cdr.controller_modes(cdr.encode_joint_states([0], [('a', 'b')], [[1, 2]], [[]], [[]]))
+
+
+def test_shift_stamp_keeps_the_byte_order() -> None:
+    data = cdr.encode_vector3_stamped([1_999_999_999], [[1.0, 2.0]])[0]
+    assert cdr.header_stamp(cdr.shift_stamp(data, 1)) == 2_000_000_000
+    big = bytes(
+        TS.serialize_cdr(
+            TS.deserialize_cdr(data, 'geometry_msgs/msg/Vector3Stamped'),
+            'geometry_msgs/msg/Vector3Stamped',
+            little_endian=False,
+        )
+    )
+    moved = cdr.shift_stamp(big, 10**9)
+    assert moved[:2] == b'\x00\x00'
+    assert TS.deserialize_cdr(moved, 'geometry_msgs/msg/Vector3Stamped').header.stamp.sec == 2
+    with pytest.raises(StampError, match='out of range'):
+        cdr.shift_stamp(data, -(2 * 10**9))
+    with pytest.raises(MessageTypeError, match='not XCDR1'):
+        cdr.header_stamp(b'\x00\x07' + data[2:])

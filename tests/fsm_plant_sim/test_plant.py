@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from fsm_plant_sim import MirrorPlant, PlantConfig, SensorConfig
 from fsm_plant_sim.errors import PlantError
-from fsm_plant_sim.params import PLANT_PARAMS, plant_config_from_params, plant_params
+from fsm_plant_sim.parameters import CORE_SPECS, plant_config_from_params, plant_params
 
 DT = 2e-4
 
@@ -105,7 +105,7 @@ def test_params_round_trip() -> None:
         sensor=SensorConfig(noise_rms=1e-6, bandwidth_hz=800.0),
     )
     flat = plant_params(cfg)
-    assert set(flat) == set(PLANT_PARAMS)
+    assert set(flat) == {s.name for s in CORE_SPECS}
     assert plant_config_from_params(flat) == cfg
     with pytest.raises(PlantError, match='unknown plant parameter'):
         plant_config_from_params({'nope': 1})

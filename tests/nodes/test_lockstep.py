@@ -17,9 +17,9 @@ from std_msgs.msg import String
 
 from fsm_analysis.engine import simulate, vibration_disturbance
 from fsm_analysis.scenario import load_scenario
-from fsm_bringup.params import node_params, to_ros_yaml
-from fsm_msgs_py import qos
+from fsm_bringup.paramfile import node_params, to_ros_yaml
 from fsm_msgs_py.convert import msg_to_state, time_to_ns, vector3_to_array
+from fsm_runtime import qos_profiles
 from fsm_vibration import Coupling
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -29,7 +29,7 @@ N = 3000  # 0.6 s at 5 kHz: ~10 periods of the slowest closed-loop mode
 
 #: The test's listener is a recorder: transient-local, so it has every sample from sample 0
 #: whatever the discovery timing (fsm_msgs_py.qos).
-LISTEN = qos.STREAM_SUB_RECORDER
+LISTEN = qos_profiles.STREAM_SUB_RECORDER
 
 
 def _graph_params(tmp_path: Path, mode: str, extra: dict[str, dict] | None = None) -> Path:
@@ -66,7 +66,7 @@ def _start(procs, params: Path, listener=None, nodes=('vibration', 'controller',
             )
             if 'controller' in started:
                 # matched at the controller as well (not only here): its latched mode arrives
-                listener.subscribe('/fsm/controller/mode', String, qos.LATCHED)
+                listener.subscribe('/fsm/controller/mode', String, qos_profiles.LATCHED)
                 listener.wait_for(
                     lambda: listener.get('/fsm/controller/mode'), 60, 'the latched mode'
                 )

@@ -17,8 +17,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from std_msgs.msg import String
 
-from fsm_msgs_py import qos
 from fsm_msgs_py.convert import array_to_vector3, time_to_ns, vector3_to_array
+from fsm_runtime import qos_profiles
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent
@@ -42,8 +42,8 @@ def _controller_diag(listener) -> list[tuple[int, str, dict[str, str]]]:
 def test_watchdog_trips_on_plant_loss_and_recovers(
     tmp_path: Path, procs, listener, params_file
 ) -> None:
-    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
-    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    listener.subscribe('/fsm/command', Vector3Stamped, qos_profiles.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos_profiles.EVENTS)
     params = params_file(
         {
             'controller': {'watchdog_timeout': 0.2},
@@ -130,13 +130,13 @@ def _wait_until_the_controller_hears_us(listener) -> None:
     Matched on our side is not enough; commands sent before the controller learns of our
     reader never reach it.
     """
-    listener.subscribe('/fsm/controller/mode', String, qos.LATCHED)
+    listener.subscribe('/fsm/controller/mode', String, qos_profiles.LATCHED)
     listener.wait_for(lambda: listener.get('/fsm/controller/mode'), 30, 'the latched mode')
 
 
 def test_nan_measurements_never_reach_the_command(procs, listener, params_file) -> None:
-    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
-    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    listener.subscribe('/fsm/command', Vector3Stamped, qos_profiles.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos_profiles.EVENTS)
     params = params_file({'controller': {'watchdog_timeout': 5.0, 'mode': 'arc'}})
     ctl = procs.start(
         [
@@ -149,7 +149,7 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
         ],
         name='controller',
     )
-    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
+    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
     listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
     _wait_until_the_controller_hears_us(listener)
     rng = np.random.default_rng(0)
@@ -290,8 +290,8 @@ def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listene
     The controller starts with a 10-s watchdog; the 0.2-s one set at run time must take
     effect at once (the check timer follows it).
     """
-    listener.subscribe('/fsm/command', Vector3Stamped, qos.STREAM_SUB_LOSSLESS)
-    listener.subscribe('/diagnostics', DiagnosticArray, qos.EVENTS)
+    listener.subscribe('/fsm/command', Vector3Stamped, qos_profiles.STREAM_SUB_LOSSLESS)
+    listener.subscribe('/diagnostics', DiagnosticArray, qos_profiles.EVENTS)
     ctl = procs.start(
         [
             str(BIN / 'fsm-controller'),
@@ -303,7 +303,7 @@ def test_a_sensor_stuck_on_an_impossible_value_trips_the_watchdog(procs, listene
         ],
         name='controller',
     )
-    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos.STREAM_PUB)
+    pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
     listener.wait_for(lambda: pub.get_subscription_count() > 0, 30, 'the controller to subscribe')
     _wait_until_the_controller_hears_us(listener)
     ok = _fsm_ctl('set', 'controller', 'watchdog_timeout', '0.2')

@@ -26,12 +26,13 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from fsm_analysis.cli.common import (
+from fsm_analysis.errors import AnalysisError
+from fsm_bag.errors import BagError
+from fsm_msgs_py.commandline import (
     EXIT_OK,
     Parser,
     run_main,
 )
-from fsm_analysis.errors import AnalysisError
 
 PROG = 'fsm-analyze'
 
@@ -116,7 +117,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `fsm-analyze`; returns the exit status."""
-    return run_main(PROG, _parser, _run, argv)
+    return run_main(PROG, _parser, _run, argv, errors=(AnalysisError, BagError))
 
 
 if __name__ == '__main__':

@@ -24,13 +24,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fsm_analysis.cli.common import (
+from fsm_analysis.errors import AnalysisError, SysIdError
+from fsm_bag.errors import BagError
+from fsm_msgs_py.commandline import (
     EXIT_OK,
     Parser,
     UsageError,
     run_main,
 )
-from fsm_analysis.errors import SysIdError
 
 PROG = 'fsm-sysid'
 
@@ -303,7 +304,7 @@ def _run(args: argparse.Namespace) -> int:
         scenario, sim = _simulated(args)
         record = sim.record
         if args.record is not None:
-            from fsm_analysis.sysid_bag import write_sweep_bag
+            from fsm_analysis.sysid.bag import write_sweep_bag
 
             write_sweep_bag(
                 sim.trace,
@@ -320,7 +321,7 @@ def _run(args: argparse.Namespace) -> int:
             for k in ('signal', 'amplitude', 'f_lo', 'f_hi', 'period_s', 'seed', 'closed_loop')
         }
     else:
-        from fsm_analysis.sysid_bag import read_sweep_bag
+        from fsm_analysis.sysid.bag import read_sweep_bag
 
         record = read_sweep_bag(args.bag, namespace=args.namespace)
         result = identify(record, options)
@@ -333,7 +334,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     files['params'] = str(params)
     if not args.no_plots:
-        from fsm_analysis.sysid_plots import write_figures
+        from fsm_analysis.sysid.figures import write_figures
 
         files.update(write_figures(result, record, out, truth=truth))
     summary = out / 'sysid.json'
@@ -354,7 +355,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `fsm-sysid`; returns the exit status."""
-    return run_main(PROG, _parser, _run, argv)
+    return run_main(PROG, _parser, _run, argv, errors=(AnalysisError, BagError))
 
 
 if __name__ == '__main__':

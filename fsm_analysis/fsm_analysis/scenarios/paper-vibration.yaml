@@ -1,6 +1,6 @@
 # The paper's vibration experiment (section 5, Table 3), rebuilt by the replication protocol
-# of shared/design/ARCHITECTURE.md. Two values are calibrated, each from a PID figure of the
-# paper (marked CALIBRATED); every other value is set by the rule written beside it.
+# of docs/replication.md. Two values are calibrated, each from a PID figure of the paper
+# (marked CALIBRATED); every other value is set by the rule written beside it.
 # Parameter names are those of the nodes (controller / plant / vibration).
 name: paper-vibration
 description: >

@@ -27,8 +27,8 @@ from fsm_control.base import ControlLaw, FloatArray, Handover
 from fsm_control.blocks import SosFilter, tustin_sos
 from fsm_control.config import LoopConfig, require_number
 from fsm_control.errors import ConfigError
-from fsm_control.params import param
 from fsm_control.registry import register
+from fsm_msgs_py.paramspec import param
 
 QType = Literal['binomial', 'butterworth']
 

@@ -46,8 +46,8 @@ import numpy as np
 from fsm_control.base import ControlLaw, FloatArray, Handover
 from fsm_control.config import LoopConfig
 from fsm_control.errors import ConfigError
-from fsm_control.params import param
 from fsm_control.registry import register
+from fsm_msgs_py.paramspec import param
 
 ExciteSignal = Literal['white', 'chirp']
 ExciteAxes = Literal['both', 'tip', 'tilt']

@@ -1,0 +1,77 @@
+"""The command-line contract every tool of the suite keeps: one-line errors, exit codes.
+
+Bad input is never a traceback: usage errors, the tool's own errors (the error classes it
+names, plus the contract's `ContractError`) and OS errors each become one line on stderr and
+a documented exit code: 0 done, 1 error, 2 usage, 3 internal, 130 interrupted
+(`FSM_DEBUG=1` re-raises the unexpected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+from typing import NoReturn
+
+from fsm_msgs_py.errors import ContractError
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad command-line arguments."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but usage errors are one line and raise instead of exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def error(prog: str, message: str) -> None:
+    """One line on stderr."""
+    text = ' '.join(str(message).split())
+    print(f'{prog}: error: {text}', file=sys.stderr)
+
+
+def run_main(
+    prog: str,
+    parser: Callable[[], argparse.ArgumentParser],
+    run: Callable[[argparse.Namespace], int],
+    argv: Sequence[str] | None,
+    *,
+    errors: tuple[type[Exception], ...] = (),
+) -> int:
+    """Parse and run; map every failure to one line and an exit code."""
+    handled: tuple[type[Exception], ...] = (ContractError, *errors)
+    try:
+        return run(parser().parse_args(argv))
+    except UsageError as exc:
+        error(prog, f'{exc} (see {prog} --help)')
+        return EXIT_USAGE
+    except handled as exc:
+        error(prog, str(exc))
+        return EXIT_ERROR
+    except BrokenPipeError:
+        # The reader left (`fsm-bag info BAG | head`): not a failure. Point stdout at
+        # /dev/null so the interpreter's final flush does not complain either.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    except OSError as exc:
+        where = f' {exc.filename}' if exc.filename else ''
+        error(prog, f'{exc.strerror or exc}{where}')
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        error(prog, 'interrupted')
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        if os.environ.get('FSM_DEBUG'):
+            raise
+        error(prog, f'unexpected {type(exc).__name__}: {exc} (set FSM_DEBUG=1 for a traceback)')
+        return EXIT_INTERNAL

@@ -1,0 +1,126 @@
+"""Parameters of a node, declared from the contract's specs (`fsm_msgs_py.paramspec`).
+
+Nodes declare every parameter from its spec (description, unit, range, read-only), validate
+updates in one callback that returns the core's reason on rejection, and read plain Python
+values back (arrays as lists, +-1e300 as +-inf).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from fsm_msgs_py.paramspec import ParamSpec, check_value
+
+__all__ = ['Validator', 'declare', 'descriptor', 'from_ros', 'on_set_parameters']
+
+
+def _ros_value(value: Any) -> Any:
+    """Python value -> a value rclpy accepts with a stable type (tuples become lists)."""
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return 1e300 if value > 0 else -1e300
+    return value
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """ParameterDescriptor with description, unit, range and choices.
+
+    The range goes into `additional_constraints` as text rather than into
+    `floating_point_range`: rclpy enforces a numeric range before the node's callback, with
+    its own generic message, and the contract is that a rejection carries the core's reason
+    (e.g. why `dob.q_order` must be at least the plant's relative degree).
+    """
+    text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
+    value = _ros_value(spec.default)
+    constraints = []
+    if spec.min is not None:
+        constraints.append(f'>= {spec.min:g}')
+    if spec.max is not None:
+        constraints.append(f'<= {spec.max:g}')
+    if spec.choices:
+        constraints.append('one of: ' + ', '.join(spec.choices))
+    d.additional_constraints = '; '.join(constraints)
+    if isinstance(value, list) and not value:
+        d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        d.dynamic_typing = False
+    return d
+
+
+def declare(
+    node: Node, specs: Iterable[ParamSpec], *, checked: Iterable[ParamSpec] = ()
+) -> dict[str, Any]:
+    """Declare every parameter; returns name -> value (overrides from --params-file applied).
+
+    A value of a `checked` spec (the node's own parameters, as in `on_set_parameters`)
+    outside its range or choices ends the node (SystemExit with the reason); the others are
+    for the node's core config to validate, with its own reasons.
+    """
+    check = {s.name for s in checked}
+    values: dict[str, Any] = {}
+    for spec in specs:
+        value = _ros_value(spec.default)
+        if isinstance(value, list) and not value:
+            param = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, descriptor(spec))
+        else:
+            param = node.declare_parameter(spec.name, value, descriptor(spec))
+        got = from_ros(param.value)
+        # An empty array parameter reads back as None (no value yet): keep it an empty list.
+        values[spec.name] = [] if got is None and isinstance(value, list) else got
+        reason = check_value(spec, values[spec.name]) if spec.name in check else None
+        if reason:
+            msg = f'invalid parameter: {reason}'
+            raise SystemExit(msg)
+    return values
+
+
+def from_ros(value: Any) -> Any:
+    """rclpy parameter value -> plain Python (arrays become lists, 1e300 becomes inf)."""
+    if value is None:
+        return None
+    if hasattr(value, 'tolist'):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return [from_ros(v) for v in value]
+    if isinstance(value, float) and abs(value) >= 1e300:
+        return math.inf if value > 0 else -math.inf
+    return value
+
+
+Validator = Callable[[Mapping[str, Any]], str | None]
+
+
+def on_set_parameters(node: Node, validate: Validator, specs: Iterable[ParamSpec] = ()) -> None:
+    """Register `validate(updates) -> reason | None`; a reason rejects the whole set.
+
+    `specs` (the node's own parameters, which no core config checks) are range-checked
+    first, so `validate` only sees values within them.
+    """
+    checked = {s.name: s for s in specs}
+
+    def callback(params: Sequence[Parameter]) -> SetParametersResult:
+        updates = {p.name: from_ros(p.value) for p in params}
+        try:
+            reason = next(
+                (
+                    r
+                    for name, value in updates.items()
+                    if name in checked and (r := check_value(checked[name], value))
+                ),
+                None,
+            ) or validate(updates)
+        except Exception as exc:
+            reason = f'{type(exc).__name__}: {exc}'
+        if reason:
+            node.get_logger().warning(f'rejected {", ".join(updates)}: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)

@@ -1,0 +1,61 @@
+"""Periodic `/diagnostics` of one node."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, Final
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from fsm_msgs_py.topics import DIAGNOSTICS
+from fsm_runtime import qos_profiles
+
+# diagnostic_msgs levels as plain ints (the message constants are bytes)
+OK: Final = 0
+WARN: Final = 1
+ERROR: Final = 2
+
+
+class Diagnostics:
+    """Periodic `/diagnostics` publisher of one node (1 Hz by default)."""
+
+    def __init__(
+        self,
+        node: Node,
+        *,
+        name: str,
+        collect: Callable[[], tuple[int, str, Mapping[str, Any]]],
+        period_s: float = 1.0,
+        hardware_id: str = 'fsm',
+    ) -> None:
+        self.node = node
+        self.name = name
+        self.hardware_id = hardware_id
+        self.collect = collect
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name, qos_profiles.EVENTS)
+        # Steady clock: under use_sim_time a ROS-time timer would follow the simulation.
+        self.timer = node.create_timer(
+            period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def publish(self) -> None:
+        """Publish one status now."""
+        level, message, values = self.collect()
+        status = DiagnosticStatus(
+            level=bytes([level]),
+            name=self.name,
+            message=message,
+            hardware_id=self.hardware_id,
+            values=[KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()],
+        )
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)

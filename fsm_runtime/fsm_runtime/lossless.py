@@ -1,0 +1,173 @@
+"""The start-up and stop protocol that keeps every sample of a lock-step run.
+
+DDS discovery is two-sided and, under load, slow: a reader can see a writer a second before
+the writer has matched the reader, and what a writer publishes before it matched a reader is
+lost to that reader unless the writer keeps it (the streams are transient-local for that, see
+`fsm_msgs_py.qos`). The nodes therefore follow one protocol, kept here:
+
+- at start, the plant publishes sample 0 only once the graph it needs has looked complete
+  for `SETTLE_S` (`Settle`, `graph_complete`);
+- the recorder subscribes its gate topic (`measured`) last, once every other subscription
+  has matched what the graph shows and the graph held still (`Gate`); the plant waits for
+  that subscriber, so the recorder hears every topic from sample 0;
+- the controller builds `controller/state` as soon as the graph shows a subscriber
+  (`listened`), so a writer's history holds the states of a reader not yet matched;
+- at stop, every node waits for its reliable readers to acknowledge what it published
+  (`wait_for_acks`), so destroying a writer does not drop what a slow reader has not taken.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Final
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+#: How long the graph must look complete before the plant starts [s].
+SETTLE_S: Final = 0.25
+#: How long the graph must hold still before the recorder's gate opens [s].
+GATE_STABLE_S: Final = 0.5
+#: On shutdown, how long a node waits in all for its reliable readers to acknowledge what it
+#: published: a recorder that lags keeps the samples still queued at the writer, and
+#: destroying the writer would drop them. A node may set its own `ack_wait_s`;
+#: `FSM_ACK_WAIT_S` in the environment overrides both (fsm-demo, whose stop has time, lets a
+#: recorder that fell behind take everything).
+ACK_WAIT_S: Final = 0.2
+
+
+class Settle:
+    """A condition that counts only once it has held, unbroken, for `hold_s` seconds."""
+
+    def __init__(self, hold_s: float = SETTLE_S) -> None:
+        self.hold_s = hold_s
+        self.since: float | None = None
+
+    def update(self, ok: bool, now: float | None = None) -> bool:
+        """Feed the condition's current value; True once it has held for `hold_s`."""
+        t = time.monotonic() if now is None else now
+        if not ok:
+            self.since = None
+            return False
+        if self.since is None:
+            self.since = t
+        return t - self.since >= self.hold_s
+
+
+def graph_complete(
+    node: Node, *, subscribers: Sequence[tuple[Publisher, int]], publishers: Sequence[str]
+) -> bool:
+    """Each publisher has its number of matched subscriptions, each topic a publisher."""
+    if any(pub.get_subscription_count() < n for pub, n in subscribers):
+        return False
+    return all(node.count_publishers(topic) >= 1 for topic in publishers)
+
+
+def listened(node: Node, publisher: Publisher, topic: str) -> bool:
+    """Someone subscribes `topic`: matched at the writer, or only shown by the graph yet."""
+    return publisher.get_subscription_count() > 0 or node.count_subscribers(topic) > 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stream:
+    """What the gate knows of one of the recorder's other subscriptions."""
+
+    name: str
+    #: Publishers the graph shows.
+    publishers: int
+    #: Publishers the subscription has matched.
+    matched: int
+    #: A latched topic whose sample has not arrived yet (its writer does not know us yet).
+    latched_unseen: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class GateDecision:
+    """Open the gate now? `pending` names the streams not matched when it opens anyway."""
+
+    open: bool
+    pending: tuple[str, ...] = ()
+
+
+class Gate:
+    """When the recorder subscribes its gate topic (see the module docstring).
+
+    The gate waits for a publisher of the gate topic itself (the plant), then for the graph
+    to hold still for `stable_s` with every other subscription matched to the publishers it
+    shows and every latched topic delivered, at most `timeout_s` after that first publisher
+    appeared. Matched at the reader does not mean matched at the writer: the latched
+    `controller/mode` arriving shows that writer knows us; other writers may match later
+    still (seen under load), and their transient-local history covers that.
+    """
+
+    def __init__(self, *, timeout_s: float, stable_s: float = GATE_STABLE_S) -> None:
+        self.timeout_s = timeout_s
+        self.stable_s = stable_s
+        self.seen_at: float | None = None
+        self._signature: tuple[int, ...] = ()
+        self._stable_since = time.monotonic()
+
+    def check(
+        self, gate_publishers: int, others: Sequence[Stream], now: float | None = None
+    ) -> GateDecision:
+        """The decision for the graph as it is now."""
+        t = time.monotonic() if now is None else now
+        if gate_publishers == 0:
+            self.seen_at = None
+            return GateDecision(open=False)
+        if self.seen_at is None:
+            self.seen_at = t
+        signature = (gate_publishers, *(s.publishers for s in others))
+        if signature != self._signature:
+            self._signature = signature
+            self._stable_since = t
+        pending = tuple(s.name for s in others if s.publishers > s.matched)
+        pending += tuple(s.name for s in others if s.publishers > 0 and s.latched_unseen)
+        settled = not pending and t - self._stable_since >= self.stable_s
+        if not settled and t - self.seen_at < self.timeout_s:
+            return GateDecision(open=False)
+        return GateDecision(open=True, pending=pending)
+
+
+def ack_wait_s(node: Node) -> float:
+    """The shutdown ack wait of `node` (see `ACK_WAIT_S`)."""
+    text = os.environ.get('FSM_ACK_WAIT_S', '')
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if math.isfinite(value) and value >= 0:
+        return value
+    return float(getattr(node, 'ack_wait_s', ACK_WAIT_S))
+
+
+def wait_for_acks(node: Node, budget_s: float) -> None:
+    """Wait up to `budget_s` in all for every publisher's reliable readers to acknowledge."""
+    deadline = time.monotonic() + budget_s
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        with contextlib.suppress(Exception):  # best effort: a dead context is no reason to fail
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+
+__all__ = [
+    'ACK_WAIT_S',
+    'GATE_STABLE_S',
+    'SETTLE_S',
+    'Gate',
+    'GateDecision',
+    'Settle',
+    'Stream',
+    'ack_wait_s',
+    'graph_complete',
+    'listened',
+    'wait_for_acks',
+]
