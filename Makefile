@@ -18,6 +18,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml $(SOURCES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	rm -rf build  # setuptools reuses build/lib: a module removed from the tree must not linger
 	$(BIN)/python -m pip install --quiet '.[dev]'
 	touch $(STAMP)
 

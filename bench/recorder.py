@@ -115,7 +115,7 @@ def record_run(rate: float, seconds: float, work: Path) -> dict[str, Any]:
 
     bag = work / f'bag_{int(rate)}'
     rec_log, pub_log = work / f'rec_{int(rate)}.log', work / f'pub_{int(rate)}.log'
-    env = {**os.environ, 'PYTHONOPTIMIZE': '1'}
+    env = dict(os.environ)
     procs: list[subprocess.Popen[bytes]] = []
     try:
         with open(rec_log, 'wb') as handle:

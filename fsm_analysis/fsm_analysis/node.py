@@ -62,7 +62,7 @@ from fsm_bag.errors import BagError
 from fsm_bag.stored_qos import Durability, QosProfile, Reliability, qos_from_rclpy
 from fsm_msgs_py import convert, topics
 from fsm_msgs_py.cdr import header_stamps
-from fsm_msgs_py.qos import publisher_policy
+from fsm_msgs_py.qos import STREAM_DEPTH, publisher_policy
 from fsm_runtime import declare, lossless, qos_profiles, spin
 from fsm_runtime.diagnostics import OK, Diagnostics
 
@@ -207,6 +207,10 @@ class AnalysisNode(Node):
     def _qos(self, request: tuple[Reliability, Durability]) -> QoSProfile:
         # Deep for latched topics too: the writer's depth 1 is what makes them latched, and a
         # reader of depth 1 loses mode changes that arrive while the recorder is behind.
+        if self.depth == 0:  # keep all: flow-controlled by our acknowledgements
+            return qos_profiles.requested(
+                request[0], request[1], depth=STREAM_DEPTH, history='keep_all'
+            )
         return qos_profiles.requested(request[0], request[1], depth=self.depth)
 
     def _contract_request(self, w: _Watch) -> tuple[Reliability, Durability]:
@@ -547,9 +551,17 @@ class AnalysisNode(Node):
         deadline = time.monotonic() + self.drain_timeout
         last = self.received
         quiet_since = time.monotonic()
+        shown, show_at = -1, 0.0
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
             now = time.monotonic()
+            if now >= show_at and self.recorder is not None:
+                # what fsm-launch watches: a recorder whose count grows is not to be killed
+                count = self.recorder.message_count
+                if count != shown:
+                    self.get_logger().info(f'drained {count} messages')
+                    shown = count
+                show_at = now + 0.5
             if self.received != last:
                 last = self.received
                 quiet_since = now

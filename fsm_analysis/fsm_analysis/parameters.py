@@ -76,9 +76,13 @@ NODE_SPECS: Final = (
     ),
     ParamSpec(
         name='history_depth',
-        default=10000,
-        description='History depth of the recording subscriptions (rides out a busy recorder)',
-        min=1,
+        default=0,
+        description=(
+            'History of the recording subscriptions: 0 keeps all (acknowledges only what it '
+            'holds, so a lock-step graph waits for the recorder and nothing is lost); N keeps '
+            'the last N (a recorder that falls N behind loses samples, counted)'
+        ),
+        min=0,
         max=1000000,
         read_only=True,
     ),
@@ -129,7 +133,10 @@ NODE_SPECS: Final = (
         # A cap, not a wait: draining ends after 0.1 s without messages. 1 s takes a backlog
         # of ~30 k messages (a recorder that fell behind) and keeps fsm-launch's stop < 2 s.
         default=1.0,
-        description='On shutdown, keep taking in-flight messages for up to this long',
+        description=(
+            'On shutdown, keep taking in-flight messages for up to this long (draining ends '
+            'after 0.1 s without one; progress is logged as "drained N messages")'
+        ),
         unit='s',
         min=0.0,
         max=60.0,

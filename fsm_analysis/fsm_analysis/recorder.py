@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from fsm_analysis.errors import AnalysisError
 from fsm_bag.definitions import lookup_type
 from fsm_bag.errors import BagError
+from fsm_bag.metadata import MISSING_PREFIX
 from fsm_bag.stored_qos import Durability, QosProfile, Reliability
 from fsm_bag.writer import BagWriter, BagWriterOptions, Compression
 
@@ -349,5 +350,13 @@ class Recorder:
         return '\n'.join(lines)
 
     def close(self) -> None:
-        """Finish the bag (summary, footer, metadata.yaml). Idempotent."""
+        """Finish the bag (summary, footer, metadata.yaml with the losses). Idempotent."""
+        if not self.writer.closed and self.failure is None:
+            self.writer.update_custom_data(
+                {
+                    MISSING_PREFIX + name: str(t.lost + t.write_errors)
+                    for name, t in self.topics.items()
+                    if t.in_bag
+                }
+            )
         self.writer.close()

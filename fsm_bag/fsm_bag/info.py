@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fsm_bag.metadata import MISSING_PREFIX, RECOVERED_KEY
 from fsm_bag.reader import BagReader, FileInfo
 from fsm_bag.stored_qos import QosProfile
 
@@ -46,6 +47,24 @@ class BagInfo:
     compression_mode: str
     topics: tuple[TopicSummary, ...]
     custom_data: dict[str, str]
+
+    @property
+    def missing(self) -> dict[str, int]:
+        """Samples the recorder found missing, per topic (empty: it did not say)."""
+        out = {}
+        for key, value in self.custom_data.items():
+            if key.startswith(MISSING_PREFIX):
+                try:
+                    out[key[len(MISSING_PREFIX) :]] = int(value)
+                except ValueError:
+                    continue
+        return out
+
+    @property
+    def status(self) -> str:
+        """'complete', or how `fsm-bag recover` rebuilt a cut-off recording."""
+        note = self.custom_data.get(RECOVERED_KEY)
+        return f'recovered: {note}' if note else 'complete'
 
 
 def bag_info(path: str | os.PathLike[str]) -> BagInfo:
@@ -124,17 +143,25 @@ def format_info(info: BagInfo) -> str:
         f'{"Start:":<19}' + (format_time(info.start_ns) if info.message_count else 'n/a'),
         f'{"End:":<19}' + (format_time(info.end_ns) if info.message_count else 'n/a'),
         f'{"Messages:":<19}{info.message_count}',
+        f'{"Status:":<19}{info.status}',
         f'{"Compression:":<19}{compression} (MCAP chunks)',
     ]
-    if info.custom_data:
-        items = ', '.join(f'{k}={v}' for k, v in sorted(info.custom_data.items()))
+    shown = {
+        k: v
+        for k, v in info.custom_data.items()
+        if not k.startswith(MISSING_PREFIX) and k != RECOVERED_KEY
+    }
+    if shown:
+        items = ', '.join(f'{k}={v}' for k, v in sorted(shown.items()))
         lines.append(f'{"Custom data:":<19}{items}')
+    missing = info.missing
     if not info.topics:
         lines.append(f'{"Topic information:":<19}(none)')
     for i, t in enumerate(info.topics):
         label = 'Topic information:' if i == 0 else ''
+        lost = f' | Missing: {missing[t.name]}' if t.name in missing else ''
         lines.append(
-            f'{label:<19}Topic: {t.name} | Type: {t.msgtype} | Count: {t.count} | '
+            f'{label:<19}Topic: {t.name} | Type: {t.msgtype} | Count: {t.count}{lost} | '
             f'Rate: {t.rate_hz:.1f} Hz | Serialization Format: {t.serialization_format}'
         )
     return '\n'.join(lines)
@@ -156,6 +183,8 @@ def info_dict(info: BagInfo) -> dict[str, Any]:
         'compression_format': info.compression_format,
         'compression_mode': info.compression_mode,
         'custom_data': info.custom_data,
+        'status': info.status,
+        'missing': info.missing,
         'files': [
             {
                 'path': str(f.path),

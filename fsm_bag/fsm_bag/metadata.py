@@ -54,6 +54,13 @@ MCAP_METADATA_NAME: Final = 'rosbag2'
 MCAP_METADATA_KEY: Final = 'serialized_metadata'
 
 
+#: `custom_data` keys the suite's bags carry: the recorder's count of samples missing per
+#: topic (`missing:/fsm/measured: 0`), and the note `fsm-bag recover` leaves on a bag whose
+#: recording was cut off and that it rebuilt.
+MISSING_PREFIX: Final = 'missing:'
+RECOVERED_KEY: Final = 'recovered'
+
+
 @dataclass(frozen=True, kw_only=True)
 class TopicRecord:
     """One entry of `topics_with_message_count`."""

@@ -128,8 +128,8 @@ def check_file(path: Path) -> None:
         raise BagError(msg)
     if not scanner.footer_ok(path):
         msg = (
-            f'{path} is incomplete: no MCAP footer/summary (recorder killed or still '
-            "writing?); run 'fsm-bag recover' on the bag"
+            f'{path} is truncated: no MCAP footer/summary (the recorder was killed, or is '
+            "still writing); 'fsm-bag recover' rebuilds the bag"
         )
         raise IncompleteBagError(msg)
 

@@ -22,7 +22,8 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Final, Literal
 
@@ -36,6 +37,7 @@ from fsm_bag.metadata import (
     MCAP_METADATA_KEY,
     MCAP_METADATA_NAME,
     METADATA_FILE,
+    RECOVERED_KEY,
     ROS_DISTRO,
     BagMetadata,
     FileRecord,
@@ -234,6 +236,14 @@ def recover(
         raise BagError(msg)
 
     meta = state.metadata(state.old)
+    rebuilt = [r for r in results if r.status != 'complete']
+    if rebuilt:  # say so in the bag: it was cut off, and is whole again up to that point
+        when = datetime.now(UTC).strftime('%Y-%m-%d %H:%M:%S UTC')
+        note = (
+            f'{len(rebuilt)} of {len(results)} files rebuilt by fsm-bag recover on {when} '
+            '(the recording was cut off; what it holds is complete up to there)'
+        )
+        meta = replace(meta, custom_data={**meta.custom_data, RECOVERED_KEY: note})
     rewrite = (
         not in_place
         or old is None

@@ -320,6 +320,7 @@ class BagWriter:
         self, path: str | os.PathLike[str], *, options: BagWriterOptions | None = None
     ) -> None:
         self._options = options or BagWriterOptions()
+        self._custom: dict[str, str] = dict(self._options.custom_data)
         self._dir = Path(path)
         if self._dir.exists() and (not self._dir.is_dir() or any(self._dir.iterdir())):
             msg = f'bag output {self._dir} already exists (choose a new directory)'
@@ -532,6 +533,12 @@ class BagWriter:
         if self._failure is not None:
             raise self._failure_error()
 
+    def update_custom_data(self, items: Mapping[str, str]) -> None:
+        """Add to (or replace in) metadata.yaml's `custom_data`, written at the next flush."""
+        with self._lock:
+            self._check_open()
+            self._custom.update({str(k): str(v) for k, v in items.items()})
+
     def metadata(self) -> BagMetadata:
         """The bag's metadata as of now (what metadata.yaml will say)."""
         with self._lock:
@@ -689,7 +696,7 @@ class BagWriter:
             message_count=self._count,
             topics=tuple(t.record() for t in self._topics.values()),
             files=tuple(files),
-            custom_data=dict(self._options.custom_data),
+            custom_data=dict(self._custom),
             ros_distro=self._options.ros_distro,
         )
 

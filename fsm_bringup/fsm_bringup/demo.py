@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 import threading
@@ -29,7 +28,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fsm_bringup.launch import Graph
+from fsm_bringup.launch import START_TIMEOUT_S, STOP_TIMEOUT_S, Graph, check_bag
 from fsm_bringup.paramfile import node_params, to_ros_yaml
 
 MODES = ('pid', 'dob', 'arc')
@@ -50,10 +49,6 @@ class Plan:
 
 
 FULL = Plan(segment_s=3.0, settle_s=0.5)
-#: Longest the recorder may take for what is still in flight at the end, and the loop nodes
-#: for its acknowledgements [s]. Both end as soon as the recorder has everything.
-DRAIN_S = 15.0
-ACK_WAIT_S = 10.0
 QUICK = Plan(segment_s=0.5, settle_s=0.15)
 
 
@@ -156,25 +151,29 @@ def run_graph(
     per_node['vibration']['enabled'] = False
     per_node['controller']['state_every'] = 1
     per_node['analysis']['output'] = str(out / 'bag')
-    # The recorder (niced) can be behind when the run ends: let it take the backlog (draining
-    # stops after 0.1 s without messages) rather than cut the bag's tail.
-    per_node['analysis']['drain_timeout_s'] = DRAIN_S
+    # The recorder can be behind when the run ends: it takes the backlog for as long as it
+    # makes progress (fsm_bringup.launch.Graph.stop), and the loop nodes wait for its
+    # acknowledgements before they leave.
+    per_node['analysis']['drain_timeout_s'] = STOP_TIMEOUT_S
     logs = out / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     params_file = logs / 'params.yaml'
     params_file.write_text(to_ros_yaml(per_node, namespace))
-    graph = Graph(namespace=namespace, params_file=params_file, log_dir=logs)
+    graph = Graph(
+        namespace=namespace,
+        params_file=params_file,
+        log_dir=logs,
+        env={'FSM_ACK_WAIT_S': f'{STOP_TIMEOUT_S:g}'},
+    )
     interrupted = {'flag': False}
 
     def on_signal(signum: int, frame: Any) -> None:
         interrupted['flag'] = True
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    # ... and the loop nodes wait for it to acknowledge what they published before they go
-    old_ack = os.environ.get('FSM_ACK_WAIT_S')
-    os.environ['FSM_ACK_WAIT_S'] = f'{ACK_WAIT_S:g}'
     conductor = None
     events: list[dict[str, Any]] = []
+    result: dict[str, Any] = {'rate_hz': rate, 'samples': 0, 'events': events}
     seg_n = round(plan.segment_s * rate)
     try:
         for name in ('analysis', 'vibration', 'controller', 'plant_sim'):
@@ -185,14 +184,19 @@ def run_graph(
             flush=True,
         )
         conductor = Conductor(namespace, rate)
+        state, names = graph.wait_running(START_TIMEOUT_S, stop=lambda: interrupted['flag'])
+        if state != 'running':
+            what = {
+                'stopped': 'interrupted',
+                'exited': f'{", ".join(names)} stopped during start-up (see {logs})',
+                'timeout': f'the graph did not start within {START_TIMEOUT_S:g} s'
+                + (f'; never ready: {", ".join(names)}' if names else ''),
+            }
+            raise RuntimeError(what[state])
         t0 = time.monotonic()
-        while conductor.current() < 0:
-            if interrupted['flag'] or time.monotonic() - t0 > 60 or graph.alive() != graph.children:
-                msg = (
-                    'the graph did not start (see the logs)'
-                    if not interrupted['flag']
-                    else 'interrupted'
-                )
+        while conductor.current() < 0:  # the conductor hears the first sample
+            if interrupted['flag'] or time.monotonic() - t0 > START_TIMEOUT_S:
+                msg = 'interrupted' if interrupted['flag'] else 'no sample reached the demo'
                 raise RuntimeError(msg)
             time.sleep(0.02)
         t_start = time.monotonic()
@@ -230,35 +234,35 @@ def run_graph(
                 time.sleep(0.1)
         if tty:
             print(file=stream)
-        return {
-            'rate_hz': rate,
-            'samples': conductor.current(),
-            'events': events,
-            'interrupted': False,
-        }
+        result.update(samples=conductor.current(), interrupted=False)
+        return result
     except KeyboardInterrupt:
         print(
             '\ninterrupted: stopping the graph, the bag is closed cleanly', file=stream, flush=True
         )
-        return {
-            'rate_hz': rate,
-            'samples': conductor.current() if conductor else 0,
-            'events': events,
-            'interrupted': True,
-        }
+        result.update(samples=conductor.current() if conductor else 0, interrupted=True)
+        return result
     finally:
         if conductor is not None:
             conductor.close()
-        codes = graph.stop(timeout=DRAIN_S + ACK_WAIT_S)
+        codes = graph.stop(STOP_TIMEOUT_S)
         print(
-            'stopped: ' + ', '.join(f'{n} ({c})' for n, c in codes.items()), file=stream, flush=True
+            'stopped: '
+            + ', '.join(
+                f'{c.name} ({codes[c.name]}{", killed" if c.killed else ""})'
+                for c in graph.children
+            ),
+            file=stream,
+            flush=True,
         )
+        check = check_bag(
+            out / 'bag', recorder=graph.child('analysis'), measured=f'/{namespace}/measured'
+        )
+        for line in check.lines:
+            print(line, file=stream, flush=True)
+        result['bag_complete'] = check.complete
         for s, h in old.items():
             signal.signal(s, h)
-        if old_ack is None:
-            os.environ.pop('FSM_ACK_WAIT_S', None)
-        else:
-            os.environ['FSM_ACK_WAIT_S'] = old_ack
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -310,7 +314,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f'fsm-demo: done in {doc["wall_time_s"]:.0f} s; report {out / "report.md"}, bag {out / "bag"}'
     )
-    return 130 if run['interrupted'] else 0
+    if run['interrupted']:
+        return 130
+    return 0 if run.get('bag_complete') else 1
 
 
 if __name__ == '__main__':

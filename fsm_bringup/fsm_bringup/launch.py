@@ -1,13 +1,24 @@
 """`fsm-launch`: the whole graph as separate processes, from a ROS 2 parameter file.
 
     fsm-launch [--params FILE] [--scenario NAME] [--namespace NS] [--record DIR]
-               [--duration S] [--time-mode lockstep|realtime] [--mode pid|dob|arc]
+               [--duration S] [--start-timeout S] [--stop-timeout S]
+               [--time-mode lockstep|realtime] [--mode MODE] [--rt] [--rt-cpus LIST]
 
 Parameters come from a scenario (default paper-vibration) overlaid with `--params FILE`
-(standard `--ros-args --params-file` YAML). Every node runs in its own process; the launcher
-prints where everything is and stops all of them -- SIGINT first, so each closes cleanly
-(the recorder its bag) -- on Ctrl-C, SIGTERM, the end of `--duration`, or when the plant
-finishes its simulated duration.
+(standard `--ros-args --params-file` YAML). Every node runs in its own process. The run
+starts when the plant publishes its first sample (lock-step) or starts its timer (real
+time); `--duration` counts from there. A graph that is not running `--start-timeout` after
+the launch is stopped, and the nodes that never became ready are named.
+
+The stop: the loop nodes (plant, controller, vibration) leave first, each once its readers
+have acknowledged what it published; then the recorder takes what is still in flight and
+closes its bag, for as long as it makes progress (up to `--stop-timeout`): only a recorder
+that makes none for 2 s is killed.
+
+Exit status: 0 the run happened (and, with `--record`, the bag holds every sample of every
+topic: none reported missing, the recorder not killed); 1 a node failed or was killed, or the
+bag is not complete (the last lines say, per topic, how many samples it holds and lost);
+2 bad arguments, or the graph did not start in time.
 """
 
 from __future__ import annotations
@@ -20,14 +31,14 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
 from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
-from fsm_runtime import shim
+from fsm_runtime import markers, shim
 
 EXECUTABLES = {
     'plant_sim': 'fsm-plant-sim',
@@ -39,6 +50,16 @@ EXECUTABLES = {
 # the vibration source work from message stamps and /clock directly, so they skip the extra
 # /clock subscription of use_sim_time on the 5 kHz path.
 SIM_TIME_NODES = ('analysis',)
+#: Stopped after the others, so the bag holds the end of the run and closes completely.
+LAST_TO_STOP = ('analysis',)
+#: `--rt`: real-time priorities. The loop nodes above everything else; the vibration source
+#: and the recorder below them but above every normal process, so a busy computer cannot
+#: starve them either (without `--rt` every node runs at normal priority, nice 0).
+RT_PRIORITY = {'plant_sim': 80, 'controller': 80, 'vibration': 70, 'analysis': 60}
+#: A recorder that has written nothing new for this long during its stop is stuck.
+STUCK_S = 2.0
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 30.0
 
 
 def executable(name: str) -> str:
@@ -47,24 +68,51 @@ def executable(name: str) -> str:
     return str(here) if here.exists() else name
 
 
-#: The recorder and the vibration source are off the lock-step critical path (the vibration
-#: source keeps a lead of samples published ahead). On two cores they would otherwise compete
-#: with the plant and the controller for the CPU at every sample; a lower priority (raising
-#: niceness needs no privilege) lets the scheduler favour the loop.
-BACKGROUND_NODES = ('analysis', 'vibration')
-BACKGROUND_NICE = int(os.environ.get('FSM_BACKGROUND_NICE', '10'))
-#: Stopped after the others, so the bag holds the end of the run and closes completely.
-LAST_TO_STOP = ('analysis',)
+def _block_signals() -> None:  # runs in the child before exec
+    # A Ctrl-C before the interpreter can handle it would kill the child (-2). The mask
+    # survives exec; fsm_runtime.shim unblocks once its handlers are in place, and the
+    # signal, kept pending, then ends the start-up cleanly.
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 @dataclass
 class Child:
-    """One started node."""
+    """One started node, and what its log has said so far."""
 
     name: str
     proc: subprocess.Popen[bytes]
     log: Path
     handle: IO[bytes] | None = None
+    killed: bool = False
+    _seen: int = 0
+    _text: str = ''
+
+    def output(self) -> str:
+        """The log so far (read incrementally)."""
+        try:
+            with self.log.open('rb') as fh:
+                fh.seek(self._seen)
+                new = fh.read()
+        except OSError:
+            return self._text
+        self._seen += len(new)
+        self._text += new.decode(errors='replace')
+        return self._text
+
+    @property
+    def ready(self) -> bool:
+        """The node logged its ready line (`fsm_runtime.markers.READY`)."""
+        return markers.READY.search(self.output()) is not None
+
+    def drained(self) -> int:
+        """The recorder's latest `drained N messages` count (-1 before the first)."""
+        found = markers.DRAINED.findall(self.output())
+        return int(found[-1]) if found else -1
+
+    def why(self) -> str:
+        """The last line the node wrote (its reason for leaving)."""
+        lines = [ln for ln in self.output().splitlines() if ln.strip()]
+        return f': {lines[-1].strip()}' if lines else ''
 
 
 @dataclass
@@ -74,6 +122,7 @@ class Graph:
     namespace: str
     params_file: Path
     log_dir: Path
+    env: Mapping[str, str] = field(default_factory=dict)
     children: list[Child] = field(default_factory=list)
 
     def start(self, name: str, extra: Sequence[str] = (), *, sim_time: bool) -> Child:
@@ -91,20 +140,15 @@ class Graph:
         if sim_time:
             argv += ['-p', 'use_sim_time:=true']
         argv += list(extra)
-        # -O drops the type assertions of the generated message setters (hot path).
-        env = {**os.environ, 'PYTHONOPTIMIZE': os.environ.get('PYTHONOPTIMIZE', '1')}
-        nice = BACKGROUND_NICE if name in BACKGROUND_NODES else 0
-
-        def lower_priority() -> None:  # runs in the child before exec
-            if nice:
-                os.nice(nice)
-            # A Ctrl-C before the interpreter can handle it would kill the child (-2). The mask
-            # survives exec; fsm_runtime.shim unblocks once its handlers are in place, and
-            # the signal, kept pending, then ends the start-up cleanly.
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-
+        # Log lines as they happen: the launcher reads them (ready, run started, drained).
+        env = {
+            **os.environ,
+            'PYTHONUNBUFFERED': '1',
+            'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+            **self.env,
+        }
         proc = subprocess.Popen(
-            argv, stdout=handle, stderr=subprocess.STDOUT, env=env, preexec_fn=lower_priority
+            argv, stdout=handle, stderr=subprocess.STDOUT, env=env, preexec_fn=_block_signals
         )
         child = Child(name=name, proc=proc, log=log, handle=handle)
         self.children.append(child)
@@ -114,38 +158,84 @@ class Graph:
         """Children still running."""
         return [c for c in self.children if c.proc.poll() is None]
 
-    def stop(self, timeout: float = 1.8) -> dict[str, int]:
-        """Stop everything within `timeout`; returns exit codes.
+    def child(self, name: str) -> Child | None:
+        """The child running node `name`."""
+        return next((c for c in self.children if c.name == name), None)
 
-        The loop nodes get SIGINT first, the recorder after them (it keeps recording what is
-        still in flight and then closes its bag); whatever has not exited by its share of the
-        time gets SIGKILL.
+    def wait_running(
+        self, timeout: float, *, stop: Callable[[], bool] = lambda: False
+    ) -> tuple[str, list[str]]:
+        """Wait until every node is ready and the plant has started.
+
+        Returns ('running', []) or, when it does not happen, ('stopped' | 'exited' |
+        'timeout', the nodes not ready, or those that left).
+        """
+        plant = self.child('plant_sim')
+        deadline = time.monotonic() + timeout
+        while True:
+            gone = [c for c in self.children if c.proc.poll() is not None]
+            if gone:
+                return 'exited', [c.name for c in gone]
+            started = plant is None or markers.RUN_STARTED in plant.output()
+            if started and all(c.ready for c in self.children):
+                return 'running', []
+            if stop():
+                return 'stopped', [c.name for c in self.children if not c.ready]
+            if time.monotonic() >= deadline:
+                return 'timeout', [c.name for c in self.children if not c.ready]
+            time.sleep(0.02)
+
+    def stop(self, timeout: float = STOP_TIMEOUT_S, *, stuck_s: float = STUCK_S) -> dict[str, int]:
+        """Stop everything; returns exit codes (a killed node: -9, and `killed` is set).
+
+        The loop nodes get SIGINT first and `timeout` to leave (they wait for their readers'
+        acknowledgements). The recorder then gets SIGINT and keeps going as long as it makes
+        progress (its drain count or its log grows) and the timeout allows: one that makes
+        none for `stuck_s` is killed.
         """
         first = [c for c in self.children if c.name not in LAST_TO_STOP]
         last = [c for c in self.children if c.name in LAST_TO_STOP]
-        t0 = time.monotonic()
-        # The loop nodes typically leave in 0.6-0.7 s (their ack wait, runtime.ACK_WAIT_S, and
-        # rclpy's shutdown); 70 % of the budget leaves them a margin, and the recorder gets
-        # the rest, all of it after a quick first group.
-        self._stop_group(first, t0 + 0.7 * timeout)
-        self._stop_group(last, t0 + timeout)
+        deadline = time.monotonic() + timeout
+        self._signal(first)
+        for c in first:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self._kill(c)
+        self._signal(last)
+        for c in last:
+            self._wait_progressing(c, deadline, stuck_s)
         for c in self.children:
             if c.handle is not None:
                 c.handle.close()
         return {c.name: int(c.proc.returncode) for c in self.children}
 
     @staticmethod
-    def _stop_group(children: list[Child], deadline: float) -> None:
+    def _signal(children: Sequence[Child]) -> None:
         for c in children:
             if c.proc.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
                     c.proc.send_signal(signal.SIGINT)
-        for c in children:
-            try:
-                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                c.proc.kill()
-                c.proc.wait(timeout=2.0)
+
+    @staticmethod
+    def _kill(child: Child) -> None:
+        if child.proc.poll() is None:
+            child.killed = True
+            child.proc.kill()
+        child.proc.wait(timeout=5.0)
+
+    def _wait_progressing(self, child: Child, deadline: float, stuck_s: float) -> None:
+        mark = (child.drained(), len(child.output()))
+        moved = time.monotonic()
+        while child.proc.poll() is None:
+            now = time.monotonic()
+            seen = (child.drained(), len(child.output()))
+            if seen != mark:
+                mark, moved = seen, now
+            if now - moved >= stuck_s or now >= deadline:
+                self._kill(child)
+                return
+            time.sleep(0.05)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,15 +255,38 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         '--duration',
-        type=float,
+        type=_seconds,
         default=None,
-        help='stop everything after this many seconds (wall clock)',
+        help="stop this many seconds after the run started (the plant's first sample)",
+    )
+    p.add_argument(
+        '--start-timeout',
+        type=_seconds,
+        default=START_TIMEOUT_S,
+        help=f'give up when the graph is not running this long after launch (default {START_TIMEOUT_S:g} s; exit 2)',
+    )
+    p.add_argument(
+        '--stop-timeout',
+        type=_seconds,
+        default=STOP_TIMEOUT_S,
+        help=f'longest the stop may take while the nodes make progress (default {STOP_TIMEOUT_S:g} s)',
     )
     p.add_argument(
         '--time-mode', choices=('lockstep', 'realtime'), default=None, help='plant time model'
     )
     p.add_argument('--mode', default=None, help='initial control mode')
     p.add_argument('--no-vibration', action='store_true', help='run without the vibration source')
+    p.add_argument(
+        '--rt',
+        action='store_true',
+        help='real-time scheduling (SCHED_FIFO, mlockall, frozen gc): see docs/nodes.md',
+    )
+    p.add_argument(
+        '--rt-cpus',
+        type=_cpus,
+        default=(),
+        help='with --rt: pin the plant and the controller to these CPUs (e.g. 1 or 0,1)',
+    )
     p.add_argument(
         '--log-dir',
         type=Path,
@@ -184,12 +297,52 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        msg = f'not a number of seconds: {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not value >= 0 or value == float('inf'):
+        msg = f'must be a finite number of seconds >= 0, got {text}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def _cpus(text: str) -> tuple[int, ...]:
+    try:
+        cpus = tuple(int(c) for c in text.split(',') if c.strip())
+    except ValueError:
+        msg = f'not a list of CPU numbers: {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not cpus or any(c < 0 for c in cpus):
+        msg = f'CPU numbers are >= 0, got {text!r}'
+        raise argparse.ArgumentTypeError(msg)
+    return cpus
+
+
+def rt_params(name: str, cpus: Sequence[int] = ()) -> dict[str, Any]:
+    """The `rt.*` parameters `--rt` gives node `name` (see RT_PRIORITY)."""
+    params: dict[str, Any] = {
+        'rt.policy': 'fifo',
+        'rt.priority': RT_PRIORITY[name],
+        'rt.lock_memory': True,
+        'rt.gc': 'freeze',
+    }
+    if cpus and name in ('plant_sim', 'controller'):
+        params['rt.cpus'] = list(cpus)
+    return params
+
+
 def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
     """Merged parameters and the folder for this launch."""
     from fsm_analysis.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     per_node = node_params(scenario, mode=args.mode, time_mode=args.time_mode or 'lockstep')
+    if args.rt:
+        for name in per_node:
+            per_node[name].update(rt_params(name, args.rt_cpus))
     if args.params is not None:
         user = read_ros_yaml(args.params)
         for line in params_warnings(user):
@@ -204,6 +357,8 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         per_node['plant_sim']['disturbance'] = 'none'
     if args.record is not None:
         per_node['analysis']['output'] = str(args.record)
+        # it takes what is in flight at the stop for as long as it makes progress
+        per_node['analysis'].setdefault('drain_timeout_s', float(args.stop_timeout))
         # the controller and the recorder both see sample 0 (unless the user said otherwise)
         subs = int(per_node['plant_sim'].get('wait_for_subscribers', 1))
         per_node['plant_sim']['wait_for_subscribers'] = max(subs, 2)
@@ -240,13 +395,43 @@ def params_warnings(user: Mapping[str, Mapping[str, Any]]) -> list[str]:
     return out
 
 
-def _why(child: Child) -> str:
-    """The last line a node wrote (its reason for leaving), for the launcher's summary."""
+@dataclass(frozen=True, kw_only=True)
+class BagCheck:
+    """What the recorded bag holds, and whether that is the whole run."""
+
+    lines: tuple[str, ...]
+    complete: bool
+
+
+def check_bag(path: Path, *, recorder: Child | None, measured: str) -> BagCheck:
+    """Count what the bag holds per topic and what the recorder reported missing."""
+    from fsm_bag import BagError, bag_info
+
+    problems: list[str] = []
+    if recorder is not None and recorder.killed:
+        problems.append(f'the recorder was killed (no progress for {STUCK_S:g} s)')
+    elif recorder is not None and recorder.proc.returncode != 0:
+        problems.append(f'the recorder exited with code {recorder.proc.returncode}')
     try:
-        lines = [ln for ln in Path(child.log).read_text(errors='replace').splitlines() if ln]
-    except OSError:
-        return ''
-    return f': {lines[-1].strip()}' if lines else ''
+        info = bag_info(path)
+    except BagError as exc:
+        return BagCheck(lines=(*problems, f'bag {path}: {exc}'), complete=False)
+    missing = info.missing
+    lines = [f'bag {path}: {info.message_count} messages, {info.status}']
+    for t in info.topics:
+        lost = missing.get(t.name)
+        lines.append(
+            f'  {t.name}: {t.count} messages'
+            + (f', {lost} missing' if lost else (', none missing' if lost == 0 else ''))
+        )
+    counts = {t.name: t.count for t in info.topics}
+    if not counts.get(measured):
+        problems.append(f'no {measured} sample in the bag')
+    if any(missing.values()):
+        problems.append(f'{sum(missing.values())} samples missing')
+    if not missing and recorder is not None and not recorder.killed:
+        problems.append('the recorder did not report its losses')
+    return BagCheck(lines=(*lines, *problems), complete=not problems)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -260,7 +445,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = args.namespace.strip('/') or 'fsm'
     params_file = log_dir / 'params.yaml'
     params_file.write_text(to_ros_yaml(per_node, ns))
-    graph = Graph(namespace=ns, params_file=params_file, log_dir=log_dir)
+    env = {'FSM_ACK_WAIT_S': f'{args.stop_timeout:g}'} if args.record is not None else {}
+    graph = Graph(namespace=ns, params_file=params_file, log_dir=log_dir, env=env)
     stop = {'flag': False}
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -280,7 +466,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         graph.start(name, sim_time=lockstep and name in SIM_TIME_NODES)
     if not args.quiet:
         print(
-            f'fsm-launch: namespace /{ns}, {"lock-step" if lockstep else "real-time"}, parameters {params_file}'
+            f'fsm-launch: namespace /{ns}, {"lock-step" if lockstep else "real-time"}'
+            f'{", real-time scheduling" if args.rt else ""}, parameters {params_file}'
         )
         for c in graph.children:
             print(f'  {c.name:10s} pid {c.proc.pid:<7d} node /{ns}/{c.name:10s} log {c.log}')
@@ -293,29 +480,59 @@ def main(argv: Sequence[str] | None = None) -> int:
             f'  switch the law: fsm-ctl --namespace /{ns} mode arc   (ros2 param set /{ns}/controller mode arc)'
         )
         print('  Ctrl-C stops everything.', flush=True)
-    t0 = time.monotonic()
-    reason = 'interrupted'
-    while True:
-        if stop['flag']:
-            break
-        if args.duration is not None and time.monotonic() - t0 >= args.duration:
-            reason = f'duration {args.duration:g} s reached'
-            break
-        exited = [c for c in graph.children if c.proc.poll() is not None]
-        if exited:
-            c = exited[0]
-            reason = f'{c.name} exited with code {c.proc.returncode}'
-            if c.proc.returncode != 0:
-                reason += _why(c)
-            break
-        time.sleep(0.02)
-    codes = graph.stop()
-    if not args.quiet:
+    t_launch = time.monotonic()
+    state, names_left = graph.wait_running(args.start_timeout, stop=lambda: stop['flag'])
+    code = 0
+    if state == 'running':
+        t_run = time.monotonic()
+        if not args.quiet:
+            print(f'fsm-launch: running ({t_run - t_launch:.1f} s after launch)', flush=True)
+        reason = 'interrupted'
+        while not stop['flag']:
+            if args.duration is not None and time.monotonic() - t_run >= args.duration:
+                reason = f'duration {args.duration:g} s reached'
+                break
+            exited = [c for c in graph.children if c.proc.poll() is not None]
+            if exited:
+                c = exited[0]
+                reason = f'{c.name} exited with code {c.proc.returncode}'
+                if c.proc.returncode != 0:
+                    reason += c.why()
+                break
+            time.sleep(0.02)
+    elif state == 'stopped':
+        reason = 'interrupted during start-up'
+    elif state == 'exited':
+        gone = graph.child(names_left[0])
+        assert gone is not None
+        reason = f'{gone.name} exited during start-up with code {gone.proc.returncode}{gone.why()}'
+        code = 1
+    else:
+        reason = f'the graph did not start within {args.start_timeout:g} s: ' + (
+            f'never ready: {", ".join(names_left)}'
+            if names_left
+            else 'every node is ready, but the plant did not start (see its log)'
+        )
+        code = 2
+    codes = graph.stop(args.stop_timeout)
+    if not args.quiet or code or any(codes.values()):
         print(
             f'fsm-launch: {reason}; stopped '
-            + ', '.join(f'{n} ({code})' for n, code in codes.items())
+            + ', '.join(
+                f'{c.name} ({codes[c.name]}{", killed" if c.killed else ""})'
+                for c in graph.children
+            ),
+            file=sys.stderr if code else sys.stdout,
         )
-    return 0 if all(code == 0 for code in codes.values()) else 1
+    if code == 0 and any(codes.values()):
+        code = 1
+    if args.record is not None and state == 'running':
+        check = check_bag(args.record, recorder=graph.child('analysis'), measured=f'/{ns}/measured')
+        for line in check.lines:
+            print(f'fsm-launch: {line}')
+        if not check.complete:
+            code = code or 1
+    return code
 
 
 if __name__ == '__main__':

@@ -64,13 +64,15 @@ def node_specs() -> dict[str, list[ParamSpec]]:
     from fsm_analysis import parameters as analysis
     from fsm_control import parameters as controller
     from fsm_plant_sim import parameters as plant
+    from fsm_runtime.realtime import SPECS as REALTIME
     from fsm_vibration import parameters as vibration
 
+    # every node also gets the real-time parameters (fsm_runtime.spin declares them)
     return {
-        'controller': list(controller.parameter_specs()),
-        'plant_sim': list(plant.parameter_specs()),
-        'vibration': list(vibration.parameter_specs()),
-        'analysis': list(analysis.parameter_specs()),
+        'controller': [*controller.parameter_specs(), *REALTIME],
+        'plant_sim': [*plant.parameter_specs(), *REALTIME],
+        'vibration': [*vibration.parameter_specs(), *REALTIME],
+        'analysis': [*analysis.parameter_specs(), *REALTIME],
     }
 
 
@@ -107,6 +109,8 @@ def render() -> str:
         '(a test keeps this file current). All nodes live in namespace `/fsm`; set parameters with',
         '`fsm-ctl set NODE PARAM VALUE` or `ros2 param set /fsm/NODE PARAM VALUE`, or in a',
         '`--params-file`. A rejected value returns the reason and leaves the old value in place.',
+        'Every node also has the read-only `rt.*` parameters (real-time scheduling, memory',
+        'locking, garbage collector; see docs/nodes.md), which `fsm-launch --rt` sets.',
         '',
         '## /fsm/controller',
         '',

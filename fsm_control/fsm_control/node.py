@@ -92,6 +92,7 @@ class ControllerNode(Node):
             raw=True,
         )
         self.cmd_codec = cdr.Vector3Codec(ACTUATOR_FRAME)
+        self.state_codec = cdr.ControllerStateCodec()
         self.create_subscription(
             Vector3Stamped,
             topics.REFERENCE.name,
@@ -127,8 +128,14 @@ class ControllerNode(Node):
         self.create_timer(
             0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+        # The run's time base is the measurements' (simulated time in lock-step): diagnostics
+        # and the watchdog's 0 V carry the latest measurement stamp (0 before the first).
+        self.time_base = 0
         self.diag = Diagnostics(
-            self, name=f'{self.get_fully_qualified_name()}', collect=self._diagnostics
+            self,
+            name=f'{self.get_fully_qualified_name()}',
+            collect=self._diagnostics,
+            stamp_ns=lambda: self.time_base,
         )
         self._publish_mode()
         self.get_logger().info(
@@ -248,19 +255,24 @@ class ControllerNode(Node):
         out = self.cmd_codec.encode(float(u[0]), float(u[1]), stamp, 'command')
         self.pub_cmd.publish(out)
         self.last_stamp = stamp
+        self.time_base = stamp
         self.last_msg = out
         self.samples += 1
         # Only built when someone listens: it is a second message per sample on the hot path.
         if self.state_every and self.samples % self.state_every == 0 and self.state_wanted:
-            state = convert.ControllerState(
-                stamp_ns=stamp,
-                mode=law.mode,
-                mode_id=law.mode_id,
-                error=np.nan_to_num(law.last_error),
-                velocity=law.velocity_estimate,
-                disturbance=law.disturbance_estimate,
+            err = np.nan_to_num(law.last_error)
+            vel = law.velocity_estimate
+            dist = law.disturbance_estimate
+            self.pub_state.publish(
+                self.state_codec.encode(
+                    stamp,
+                    law.mode,
+                    law.mode_id,
+                    (float(err[0]), float(err[1])),
+                    (float(vel[0]), float(vel[1])),
+                    (float(dist[0]), float(dist[1])),
+                )
             )
-            self.pub_state.publish(convert.state_to_msg(state))
         self.compute.add(time.perf_counter() - t0)
         self.period.tick(t0)
 
@@ -275,7 +287,7 @@ class ControllerNode(Node):
         self.stamps.reset()  # a restarted plant starts its clock again
         self.last_stamp = None
         self.last_msg = None
-        self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.get_clock().now().nanoseconds))
+        self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
         self.get_logger().error(
             f'no valid measurement for {self.watchdog_timeout * 1e3:g} ms: command 0 V'
         )

@@ -519,6 +519,58 @@ def encode_controller_state(
     )
 
 
+class ControllerStateCodec:
+    """One `controller/state` message per call, for the controller's 5-kHz path.
+
+    The bytes from the frame id to the arrays depend on the mode only, so each mode's layout
+    is built once (as `encode_controller_state` builds it) and a sample packs its stamp and
+    nine doubles into a copy. Rejects NaN/Inf like `convert.state_to_msg`.
+    """
+
+    def __init__(self, frame_id: str = MIRROR_FRAME) -> None:
+        self.frame_id = frame_id
+        self._layouts: dict[str, tuple[bytes, int, int, int]] = {}
+
+    def _layout(self, mode: str) -> tuple[bytes, int, int, int]:
+        layout = self._layouts.get(mode)
+        if layout is None:
+            if not mode or '/' in mode:
+                msg = f'mode must be a non-empty name without "/", got {mode!r}'
+                raise MessageTypeError(msg)
+            tpl = _Writer()
+            tpl.buf += b'\x00' * 8
+            tpl.string(self.frame_id)
+            tpl.u32(N_AXES + 1)
+            for name in (*AXES, MODE_PREFIX + mode):
+                tpl.string(name)
+            at_pos, at_vel, at_eff = (tpl.doubles(N_AXES + 1) for _ in range(3))
+            layout = (bytes(tpl.buf), at_pos, at_vel, at_eff)
+            self._layouts[mode] = layout
+        return layout
+
+    def encode(
+        self,
+        stamp_ns: int,
+        mode: str,
+        mode_id: int,
+        error: tuple[float, float],
+        velocity: tuple[float, float],
+        disturbance: tuple[float, float],
+    ) -> bytes:
+        """The serialized JointState of one sample (layout of `topics.CONTROLLER_STATE`)."""
+        values = (*error, *velocity, *disturbance)
+        if not all(math.isfinite(v) for v in values):
+            msg = f'controller state must be finite, got {list(values)}'
+            raise NonFiniteError(msg)
+        tpl, at_pos, at_vel, at_eff = self._layout(mode)
+        buf = bytearray(tpl)
+        _STAMP['<'].pack_into(buf, 4, *_stamp_fields(stamp_ns))
+        _V3['<'].pack_into(buf, at_pos, error[0], error[1], float(mode_id))
+        _V3['<'].pack_into(buf, at_vel, velocity[0], velocity[1], 0.0)
+        _V3['<'].pack_into(buf, at_eff, disturbance[0], disturbance[1], 0.0)
+        return bytes(buf)
+
+
 def _names_end(data: bytes, order: str) -> tuple[int, tuple[str, ...]]:
     """Offset after the `name` sequence of a JointState, and the names."""
     cur = _Reader(data, order, 12)

@@ -17,14 +17,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 __all__ = ['ParamSpec', 'check_value', 'field_spec', 'flatten', 'param', 'replace_dotted']
 
 
 @dataclass(frozen=True, kw_only=True)
 class ParamSpec:
-    """One ROS parameter: `min`/`max` bound numbers, `choices` strings; NaN fails a range."""
+    """One ROS parameter: `min`/`max` bound numbers, `choices` strings; NaN fails a range.
+
+    An array parameter (a tuple or list default) holds doubles unless `items` is 'int'.
+    """
 
     name: str
     default: Any
@@ -34,6 +37,7 @@ class ParamSpec:
     max: float | None = None
     choices: tuple[str, ...] = ()
     read_only: bool = False
+    items: Literal['float', 'int'] = 'float'
 
     def renamed(self, name: str, default: Any = dataclasses.MISSING) -> ParamSpec:
         """The same spec under another name (and default)."""

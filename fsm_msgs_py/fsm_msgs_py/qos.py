@@ -55,8 +55,13 @@ STREAM_DEPTH: Final = 10000
 STREAM: Final = QosPolicy(depth=STREAM_DEPTH, durability='transient_local')
 #: In-loop lossless subscribers: reliable, but only what is published after they joined.
 STREAM_LOSSLESS: Final = QosPolicy(depth=STREAM_DEPTH)
-#: A recorder's subscribers of the streams: the publisher's history too (module docstring).
-STREAM_RECORDER: Final = STREAM
+#: A recorder's subscribers of the streams: the publisher's history too (module docstring), and
+#: KEEP_ALL: such a reader acknowledges only what its cache holds (Fast DDS: 5000 unread
+#: samples), so a lock-step plant that waits for acknowledgements (`fsm_runtime.lossless`)
+#: slows to the recorder's pace instead of losing samples to a wrapped writer history.
+STREAM_RECORDER: Final = QosPolicy(
+    history='keep_all', depth=STREAM_DEPTH, durability='transient_local'
+)
 #: rclpy's `qos_profile_sensor_data`: for consumers that tolerate loss.
 SENSOR_DATA: Final = QosPolicy(depth=5, reliability='best_effort')
 #: Transient-local state published on change (controller/mode).

@@ -35,7 +35,7 @@ from fsm_plant_sim.parameters import (
     plant_config_from_params,
 )
 from fsm_plant_sim.plant import MirrorPlant
-from fsm_runtime import declare, lossless, qos_profiles, spin
+from fsm_runtime import declare, lossless, markers, qos_profiles, spin
 from fsm_runtime.diagnostics import OK, WARN, Diagnostics
 from fsm_runtime.timing import IntervalStats
 
@@ -116,8 +116,16 @@ class PlantNode(Node):
         self.start_timer = self.create_timer(0.02, self._try_start, clock=steady)
         if self.lockstep:
             self.create_timer(min(0.1, self.resend_timeout / 2), self._resend, clock=steady)
+        # Lock-step: the readers' pace is the loop's (fsm_runtime.lossless.Pacer).
+        self.pacer = (
+            lossless.Pacer(self, [self.pub_meas, self.pub_clock]) if self.lockstep else None
+        )
+        self.current_stamp = 0
         self.diag = Diagnostics(
-            self, name=self.get_fully_qualified_name(), collect=self._diagnostics
+            self,
+            name=self.get_fully_qualified_name(),
+            collect=self._diagnostics,
+            stamp_ns=self._time_base,
         )
         self.get_logger().info(
             f'plant ready: {values["time_mode"]} at {self.rate:g} Hz, seed {self.seed}, '
@@ -125,6 +133,10 @@ class PlantNode(Node):
         )
 
     # -- helpers ------------------------------------------------------------------------------
+
+    def _time_base(self) -> int:
+        """The run's clock: simulated time in lock-step, the node's clock in real time."""
+        return self.current_stamp if self.lockstep else self.get_clock().now().nanoseconds
 
     def stamp_ns(self, k: int) -> int:
         """Stamp of sample k (simulated time, ns)."""
@@ -157,6 +169,8 @@ class PlantNode(Node):
             self.pub_clock.publish(convert.clock_msg(stamp))
             self.clock_k = k
         self.current_stamp = stamp
+        if self.pacer is not None and not resend:
+            self.pacer.tick()  # may block: the loop goes at its slowest reliable reader's pace
         self.last_progress = time.monotonic()
 
     def _try_start(self) -> None:
@@ -171,7 +185,7 @@ class PlantNode(Node):
         self.started = True
         self.start_timer.cancel()
         self.steps_t0 = time.monotonic()
-        self.get_logger().info('graph complete: starting')
+        self.get_logger().info(markers.RUN_STARTED)
         if self.lockstep:
             self._publish_sample()
         else:
@@ -284,6 +298,7 @@ class PlantNode(Node):
             'missed_cycles': self.missed_cycles,
             **self.period.summary('period'),
             **self.latency.summary('meas_to_cmd_latency'),
+            **(self.pacer.summary() if self.pacer is not None else {}),
         }
         if not self.started:
             return (

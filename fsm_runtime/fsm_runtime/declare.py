@@ -16,14 +16,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from fsm_msgs_py.paramspec import ParamSpec, check_value
+from fsm_runtime.realtime import SPECS as REALTIME_SPECS
 
 __all__ = ['Validator', 'declare', 'descriptor', 'from_ros', 'on_set_parameters']
 
+#: Parameters fsm_runtime declares on every node: no node's validator sees them.
+_RUNTIME_OWNED = frozenset(s.name for s in REALTIME_SPECS)
 
-def _ros_value(value: Any) -> Any:
+
+def _ros_value(value: Any, items: str = 'float') -> Any:
     """Python value -> a value rclpy accepts with a stable type (tuples become lists)."""
-    if isinstance(value, tuple):
-        return [float(v) for v in value]
+    if isinstance(value, tuple):  # numeric arrays (string arrays are lists and pass as-is)
+        return [int(v) for v in value] if items == 'int' else [float(v) for v in value]
     if isinstance(value, float) and math.isinf(value):
         return 1e300 if value > 0 else -1e300
     return value
@@ -39,7 +43,7 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """
     text = spec.description + (f' [{spec.unit}]' if spec.unit else '')
     d = ParameterDescriptor(description=text, read_only=spec.read_only)
-    value = _ros_value(spec.default)
+    value = _ros_value(spec.default, spec.items)
     constraints = []
     if spec.min is not None:
         constraints.append(f'>= {spec.min:g}')
@@ -49,9 +53,15 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
         constraints.append('one of: ' + ', '.join(spec.choices))
     d.additional_constraints = '; '.join(constraints)
     if isinstance(value, list) and not value:
-        d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        d.type = _ARRAY[spec.items]
         d.dynamic_typing = False
     return d
+
+
+_ARRAY = {
+    'float': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'int': ParameterType.PARAMETER_INTEGER_ARRAY,
+}
 
 
 def declare(
@@ -66,9 +76,12 @@ def declare(
     check = {s.name for s in checked}
     values: dict[str, Any] = {}
     for spec in specs:
-        value = _ros_value(spec.default)
+        value = _ros_value(spec.default, spec.items)
         if isinstance(value, list) and not value:
-            param = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, descriptor(spec))
+            kind = (
+                Parameter.Type.INTEGER_ARRAY if spec.items == 'int' else Parameter.Type.DOUBLE_ARRAY
+            )
+            param = node.declare_parameter(spec.name, kind, descriptor(spec))
         else:
             param = node.declare_parameter(spec.name, value, descriptor(spec))
         got = from_ros(param.value)
@@ -106,7 +119,10 @@ def on_set_parameters(node: Node, validate: Validator, specs: Iterable[ParamSpec
     checked = {s.name: s for s in specs}
 
     def callback(params: Sequence[Parameter]) -> SetParametersResult:
-        updates = {p.name: from_ros(p.value) for p in params}
+        # the runtime's own parameters (rt.*) are checked where they are declared (spin.run)
+        updates = {p.name: from_ros(p.value) for p in params if p.name not in _RUNTIME_OWNED}
+        if not updates:
+            return SetParametersResult(successful=True)
         try:
             reason = next(
                 (

@@ -9,6 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from fsm_msgs_py.convert import ns_to_time
 from fsm_msgs_py.topics import DIAGNOSTICS
 from fsm_runtime import qos_profiles
 
@@ -29,8 +30,11 @@ class Diagnostics:
         collect: Callable[[], tuple[int, str, Mapping[str, Any]]],
         period_s: float = 1.0,
         hardware_id: str = 'fsm',
+        stamp_ns: Callable[[], int] | None = None,
     ) -> None:
         self.node = node
+        #: The header stamp: the node's time base (one per run, see docs/nodes.md "Time").
+        self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
         self.name = name
         self.hardware_id = hardware_id
         self.collect = collect
@@ -51,7 +55,7 @@ class Diagnostics:
             values=[KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()],
         )
         arr = DiagnosticArray(status=[status])
-        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.header.stamp = ns_to_time(max(0, int(self.stamp_ns())))
         self.pub.publish(arr)
 
 

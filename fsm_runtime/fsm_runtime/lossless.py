@@ -12,6 +12,10 @@ lost to that reader unless the writer keeps it (the streams are transient-local 
   that subscriber, so the recorder hears every topic from sample 0;
 - the controller builds `controller/state` as soon as the graph shows a subscriber
   (`listened`), so a writer's history holds the states of a reader not yet matched;
+- while a lock-step run goes, the plant and the controller wait for their reliable readers
+  every `PACE_EVERY` samples (`Pacer`): a reader that keeps a KEEP_ALL history (the recorder,
+  a test listener) stops acknowledging when its cache is full, so the loop slows to the
+  slowest reader instead of letting a writer's history wrap and that reader lose samples;
 - at stop, every node waits for its reliable readers to acknowledge what it published
   (`wait_for_acks`), so destroying a writer does not drop what a slow reader has not taken.
 """
@@ -40,6 +44,17 @@ GATE_STABLE_S: Final = 0.5
 #: `FSM_ACK_WAIT_S` in the environment overrides both (fsm-demo, whose stop has time, lets a
 #: recorder that fell behind take everything).
 ACK_WAIT_S: Final = 0.2
+#: Lock-step writers wait for their readers' acknowledgements every this many samples, which
+#: keeps at most that many unacknowledged in a writer's history (`STREAM_DEPTH`, 10 000) however
+#: full a KEEP_ALL reader's cache is (Fast DDS holds 5000 unread samples, then withholds its
+#: acknowledgements; measured here). Each wait lasts about a heartbeat period (20 ms with the
+#: suite's Fast DDS profile, fsm_runtime/fastdds.xml): about 1 % of a 2000-sample/s run.
+PACE_EVERY: Final = 2500
+#: A reader that has not acknowledged for this long is logged as slow ...
+PACE_WARN_S: Final = 2.0
+#: ... and after this long given up on, counted: a dead reader that discovery has not dropped
+#: yet must not hold the loop for ever.
+PACE_GIVE_UP_S: Final = 30.0
 
 
 class Settle:
@@ -135,6 +150,70 @@ class Gate:
         return GateDecision(open=True, pending=pending)
 
 
+class Pacer:
+    """Makes a lock-step writer wait for its slowest reliable reader (see the module doc)."""
+
+    def __init__(
+        self,
+        node: Node,
+        publishers: Sequence[Publisher],
+        *,
+        every: int = PACE_EVERY,
+        give_up_s: float = PACE_GIVE_UP_S,
+    ) -> None:
+        self.node = node
+        self.publishers = list(publishers)
+        self.every = every
+        self.give_up_s = give_up_s
+        self.samples = 0
+        self.waits = 0
+        self.waited_s = 0.0
+        self.longest_s = 0.0
+        self.gave_up = 0
+
+    def tick(self) -> None:
+        """One sample published; every `every` samples, wait for the readers."""
+        self.samples += 1
+        if self.samples % self.every == 0:
+            self.wait()
+
+    def wait(self) -> float:
+        """Block until every reliable reader has acknowledged everything; seconds waited."""
+        t0 = time.monotonic()
+        warned = False
+        for pub in self.publishers:
+            while not pub.wait_for_all_acked(Duration(nanoseconds=250_000_000)):
+                waited = time.monotonic() - t0
+                if pub.get_subscription_count() == 0:
+                    break
+                if waited >= self.give_up_s:
+                    self.gave_up += 1
+                    self.node.get_logger().error(
+                        f'{pub.topic_name}: a reader has acknowledged nothing for {waited:.0f} s; '
+                        'going on without it (it may lose samples)'
+                    )
+                    break
+                if not warned and waited >= PACE_WARN_S:
+                    warned = True
+                    self.node.get_logger().warning(
+                        f'{pub.topic_name}: waiting for a slow reader ({waited:.1f} s)'
+                    )
+        waited = time.monotonic() - t0
+        self.waits += 1
+        self.waited_s += waited
+        self.longest_s = max(self.longest_s, waited)
+        return waited
+
+    def summary(self) -> dict[str, float]:
+        """Values for /diagnostics."""
+        return {
+            'pace_waits': self.waits,
+            'pace_wait_total_s': self.waited_s,
+            'pace_wait_max_s': self.longest_s,
+            'pace_gave_up': self.gave_up,
+        }
+
+
 def ack_wait_s(node: Node) -> float:
     """The shutdown ack wait of `node` (see `ACK_WAIT_S`)."""
     text = os.environ.get('FSM_ACK_WAIT_S', '')
@@ -161,9 +240,11 @@ def wait_for_acks(node: Node, budget_s: float) -> None:
 __all__ = [
     'ACK_WAIT_S',
     'GATE_STABLE_S',
+    'PACE_EVERY',
     'SETTLE_S',
     'Gate',
     'GateDecision',
+    'Pacer',
     'Settle',
     'Stream',
     'ack_wait_s',

@@ -37,10 +37,17 @@ def profile(policy: QosPolicy) -> QoSProfile:
     )
 
 
-def requested(reliability: str, durability: str, *, depth: int) -> QoSProfile:
+def requested(
+    reliability: str, durability: str, *, depth: int, history: str = 'keep_last'
+) -> QoSProfile:
     """A subscription profile from rmw policy names (the recorder's per-topic adaptation)."""
     return profile(
-        QosPolicy(depth=depth, reliability=reliability, durability=durability)  # type: ignore[arg-type]
+        QosPolicy(
+            history=history,  # type: ignore[arg-type]
+            depth=depth,
+            reliability=reliability,  # type: ignore[arg-type]
+            durability=durability,  # type: ignore[arg-type]
+        )
     )
 
 

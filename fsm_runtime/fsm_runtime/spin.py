@@ -14,6 +14,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -21,7 +22,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from fsm_runtime import lossless, shim
+from fsm_runtime import declare, lossless, realtime, shim
+from fsm_runtime.errors import NodeRuntimeError
 
 __all__ = ['LINGER_S', 'make_executor', 'run']
 
@@ -47,13 +49,27 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+#: The suite's Fast DDS defaults (fast heartbeats: see the file's comment).
+FASTDDS_PROFILE = Path(__file__).with_name('fastdds.xml')
+
+
+def use_middleware_defaults() -> None:
+    """Point Fast DDS at the suite's defaults, unless the user chose a profiles file."""
+    for name in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        if os.environ.get(name):
+            return
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin until SIGINT/SIGTERM or `rclpy.shutdown()`, clean up, exit 0.
 
     The node may define `close()` (called once, before the node is destroyed) and
-    `finished` (a threading.Event; when set the node leaves on its own).
+    `finished` (a threading.Event; when set the node leaves on its own). Every node gets the
+    `rt.*` parameters (`fsm_runtime.realtime`), applied once it and its executor exist.
     """
     argv = list(sys.argv if args is None else args)
+    use_middleware_defaults()
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # a missing or unparsable --params-file, a bad remap
@@ -74,8 +90,13 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     code = 0
     try:
         node = node_factory()
+        rt = realtime.config_from_params(
+            declare.declare(node, realtime.SPECS, checked=realtime.SPECS)
+        )
         executor = make_executor()
         executor.add_node(node)
+        if rt.requested:  # every middleware thread exists now, and start-up garbage is done
+            node.get_logger().info('real time: ' + ', '.join(realtime.apply(rt)))
         finished = getattr(node, 'finished', None)
         profile_path = os.environ.get('FSM_PROFILE')
         profiler = None
@@ -98,7 +119,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
             profiler.dump_stats(f'{profile_path}.{node.get_name()}.prof')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except SystemExit as exc:  # a node's own clear refusal (invalid parameters)
+    except (SystemExit, NodeRuntimeError) as exc:  # a clear refusal (parameters, privileges)
         print(f'{argv[0]}: {exc}', file=sys.stderr)
         code = 2
     except Exception as exc:

@@ -108,11 +108,20 @@ class VibrationNode(Node):
                 clock=Clock(clock_type=ClockType.STEADY_TIME),
             )
         self.diag = Diagnostics(
-            self, name=self.get_fully_qualified_name(), collect=self._diagnostics
+            self,
+            name=self.get_fully_qualified_name(),
+            collect=self._diagnostics,
+            stamp_ns=self._time_base,
         )
         self.get_logger().info(
             f'vibration ready: {self.describe}, {self.rate:g} Hz, {"lock-step" if self.lockstep else "real-time"}'
         )
+
+    def _time_base(self) -> int:
+        """The run's clock: the plant's /clock in lock-step, the node's clock in real time."""
+        if self.lockstep:
+            return round(max(self.clock_index, 0) * 1e9 / self.rate)
+        return self.get_clock().now().nanoseconds
 
     def _open(self, values: dict[str, Any]) -> Any:
         replay = str(values['replay'])

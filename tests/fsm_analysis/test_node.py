@@ -54,7 +54,7 @@ DURATION_S = 2.0
 RATE = 5000.0
 DT_NS = 200_000
 SETTLE_S = 0.5
-ENV = {**os.environ, 'PYTHONOPTIMIZE': '1'}
+ENV = dict(os.environ)
 
 
 def _kit() -> ModuleType:

@@ -43,7 +43,7 @@ from fsm_msgs_py.cdr import encode_vector3_stamped, header_stamp, shift_stamp
 from fsm_vibration import Coupling, VibrationSource
 
 BIN = Path(sys.executable).parent
-ENV = {**os.environ, 'PYTHONOPTIMIZE': '1'}
+ENV = dict(os.environ)
 DT_NS = 200_000
 
 

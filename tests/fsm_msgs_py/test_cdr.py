@@ -231,3 +231,46 @@ def test_shift_stamp_keeps_the_byte_order() -> None:
         cdr.shift_stamp(data, -(2 * 10**9))
     with pytest.raises(MessageTypeError, match='not XCDR1'):
         cdr.header_stamp(b'\x00\x07' + data[2:])
+
+
+@given(
+    stamp=stamps,
+    mode=st.sampled_from(['pid', 'dob', 'arc', 'excite']),
+    mode_id=st.integers(0, 9),
+    values=st.tuples(*([finite] * 6)),
+)
+def test_the_controller_state_codec_is_what_the_converter_and_rclpy_say(
+    stamp: int, mode: str, mode_id: int, values: tuple[float, ...]
+) -> None:
+    err, vel, dist = values[0:2], values[2:4], values[4:6]
+    data = cdr.ControllerStateCodec().encode(stamp, mode, mode_id, err, vel, dist)
+    ref = convert.state_to_msg(
+        convert.ControllerState(
+            stamp_ns=stamp,
+            mode=mode,
+            mode_id=mode_id,
+            error=np.array(err),
+            velocity=np.array(vel),
+            disturbance=np.array(dist),
+        )
+    )
+    # Fast CDR leaves padding bytes uninitialized: compare what every reader decodes
+    assert len(data) == len(serialize_message(ref))
+    back = convert.msg_to_state(deserialize_message(data, type(ref)))
+    assert (back.stamp_ns, back.mode, back.mode_id) == (stamp, mode, mode_id)
+    assert tuple(back.error) == err
+    assert tuple(back.velocity) == vel
+    assert tuple(back.disturbance) == dist
+    theirs = TS.deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+    assert theirs.position.tolist() == [*err, float(mode_id)]
+    assert cdr.encode_controller_state([stamp], mode, mode_id, [err], [vel], [dist])[0] == data
+
+
+def test_the_controller_state_codec_rejects_what_the_converter_rejects() -> None:
+    codec = cdr.ControllerStateCodec()
+    with pytest.raises(NonFiniteError):
+        codec.encode(0, 'pid', 0, (math.nan, 0.0), (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(MessageTypeError, match='mode must be'):
+        codec.encode(0, 'a/b', 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(StampError):
+        codec.encode(-1, 'pid', 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
