@@ -5,15 +5,20 @@
 2. Lock-step steps per second of the full graph (plant, vibration, controller as separate
    processes; optionally the recorder), measured in the same run, and the ratio to (1).
 3. Real-time mode at 1 kHz for 30 s: period p50/p99/max and its error, missed cycles,
-   measurement-to-command latency p99 (from the plant's /diagnostics).
+   measurement-to-command latency p50/p99 (from the plant's /diagnostics: whole-run figures).
 
     python bench/graph.py [--json PATH] [--realtime-s 30] [--samples 20000] [--record]
+    python bench/graph.py --realtime [--realtime-s 60] [--rates 1000,5000] [--busy 0,1]
+
+`--realtime` runs only the real-time matrix: each rate, idle and beside busy processes, each
+with and without `fsm-launch --rt`, and prints one table.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -127,7 +132,7 @@ def lockstep(samples: int, record: bool) -> dict[str, float]:
         return {'samples': samples, 'wall_s': end - start, 'steps_per_s': samples / (end - start)}
 
 
-def realtime(seconds: float, rate: float) -> dict[str, float]:
+def realtime(seconds: float, rate: float, *, rt: bool = False, busy: int = 0) -> dict[str, float]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -166,7 +171,19 @@ def realtime(seconds: float, rate: float) -> dict[str, float]:
             'dob.q_cutoff_hz': 50.0,
         }
         params = {'plant_sim': {'rate_hz': rate, 'duration_s': seconds}, 'controller': ctl}
-        _launch(tmp, params, ['--time-mode', 'realtime', '--no-vibration'])
+        hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(busy)]
+        try:
+            run = _launch(
+                tmp,
+                params,
+                ['--time-mode', 'realtime', '--no-vibration', *(['--rt'] if rt else [])],
+            )
+        finally:
+            for h in hogs:
+                h.kill()
+                h.wait()
+        if run.returncode != 0:
+            print(run.stdout[-2000:], run.stderr[-2000:], file=sys.stderr)
     time.sleep(0.5)
     stop.set()
     th.join()
@@ -181,7 +198,41 @@ def realtime(seconds: float, rate: float) -> dict[str, float]:
     for k in ('p50', 'p99', 'max'):
         if f'period_{k}_us' in out:
             out[f'period_error_{k}_us'] = out[f'period_{k}_us'] - period
+    ticks = out.get('period_count', 0.0) + out.get('missed_cycles', 0.0)
+    out['missed_percent'] = 100.0 * out.get('missed_cycles', 0.0) / ticks if ticks else math.nan
     return out
+
+
+def realtime_matrix(seconds: float, rates: list[float], loads: list[int]) -> list[dict[str, Any]]:
+    """Every rate x load x (no --rt, --rt); prints the table the docs show."""
+    rows = []
+    for rate in rates:
+        for load in loads:
+            for rt in (False, True):
+                got = realtime(seconds, rate, rt=rt, busy=load)
+                rows.append({'rate_hz': rate, 'busy': load, 'rt': rt, **got})
+                print(
+                    f'  {rate:5.0f} Hz, {load} busy, {"--rt" if rt else "no rt"}: '
+                    + ', '.join(f'{k} {v:.1f}' for k, v in sorted(got.items())),
+                    flush=True,
+                )
+    print()
+    print(
+        '| rate | busy | --rt | period p50 / p99 / max [us] | p99 error [us] | missed | '
+        'latency p50 / p99 [us] |'
+    )
+    print('|---:|---:|---|---|---:|---:|---|')
+    nan = float('nan')
+    for r in rows:
+        print(
+            f'| {r["rate_hz"]:.0f} Hz | {r["busy"]} | {"yes" if r["rt"] else "no"} | '
+            f'{r.get("period_p50_us", nan):.0f} / {r.get("period_p99_us", nan):.0f} / '
+            f'{r.get("period_max_us", nan):.0f} | {r.get("period_error_p99_us", nan):.0f} | '
+            f'{r.get("missed_percent", nan):.2f} % | '
+            f'{r.get("meas_to_cmd_latency_p50_us", nan):.0f} / '
+            f'{r.get("meas_to_cmd_latency_p99_us", nan):.0f} |'
+        )
+    return rows
 
 
 def main() -> int:
@@ -192,8 +243,21 @@ def main() -> int:
     p.add_argument(
         '--record', action='store_true', help='also measure the lock-step with the recorder'
     )
+    p.add_argument('--realtime', action='store_true', help='only the real-time matrix')
+    p.add_argument('--rates', default='1000,5000', help='real-time matrix: rates [Hz]')
+    p.add_argument('--busy', default='0,1', help='real-time matrix: busy-process counts')
     args = p.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if args.realtime:
+        rows = realtime_matrix(
+            args.realtime_s,
+            [float(r) for r in args.rates.split(',')],
+            [int(b) for b in args.busy.split(',')],
+        )
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({'realtime': rows}, indent=2) + '\n')
+        return 0
     pp = ping_pong(5000)
     pp_raw = ping_pong(5000, raw=True)
     executor = os.environ.get('FSM_EXECUTOR', 'events')

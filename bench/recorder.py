@@ -1,14 +1,15 @@
 """Recorder and analysis benchmark.
 
     python bench/recorder.py [--json PATH] [--seconds S] [--rates 1000,5000,20000] [--no-flood]
-                             [--minutes M]
+                             [--minutes M] [--busy N]
 
 1. Recorder throughput and loss: a synthetic publisher process publishes `measured` and
    `command` (Vector3Stamped, contract QoS: reliable, KEEP_LAST 1000) at each rate for S
    seconds while `fsm-analysis-node` records them with its defaults (zstd, 1 s flush with
    fsync, live analysis on). Counted: what the publisher sent vs what the bag holds, the
    recorder's CPU while recording, messages/s, bag MB/s. `flood` publishes as fast as one
-   Python process can.
+   Python process can. `--busy N` runs N busy processes of normal priority meanwhile (the
+   recorder must keep up beside one: a user's computer is never idle).
 2. `fsm-analyze` time per recorded minute: a synthetic M-minute 5 kHz bag of the suite's
    topics (measured, command, controller/state, base_accel, controller/mode, /clock every
    10 samples; two mode switches and a static/vibration change), analyzed as a library call
@@ -251,6 +252,7 @@ def main() -> int:
     p.add_argument(
         '--minutes', type=float, default=1.0, help='length of the analyzed bag (0: skip part 2)'
     )
+    p.add_argument('--busy', type=int, default=0, help='busy processes while recording')
     p.add_argument(
         '--publish', nargs=2, type=float, metavar=('RATE', 'SECONDS'), help=argparse.SUPPRESS
     )
@@ -262,6 +264,7 @@ def main() -> int:
     if not args.no_flood:
         rates.append(0.0)
     work = Path(tempfile.mkdtemp(prefix='fsm-bench-recorder-'))
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(args.busy)]
     try:
         runs = []
         for rate in rates:
@@ -271,14 +274,21 @@ def main() -> int:
                 flush=True,
             )
             runs.append(record_run(rate, args.seconds, work))
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
         timing: dict[str, Any] | None = None
         if args.minutes > 0:
             print('analyzing ...', file=sys.stderr, flush=True)
             timing = analyze_timing(args.minutes, work)
     finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
         shutil.rmtree(work, ignore_errors=True)
     print(
         f'Recorder: measured + command, {args.seconds:g} s per rate, defaults (zstd, 1 s flush + fsync, live analysis)'
+        + (f', beside {args.busy} busy process(es)' if args.busy else '')
     )
     print(
         f'{"rate [Hz]":>10s} {"achieved":>9s} {"published":>10s} {"recorded":>9s} {"lost":>6s} {"reported":>9s} {"msg/s":>8s} {"bag MB/s":>9s} {"CPU %":>6s}'
@@ -299,7 +309,12 @@ def main() -> int:
         )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        doc = {'recorder': runs, 'analyze': timing, 'seconds_per_rate': args.seconds}
+        doc = {
+            'recorder': runs,
+            'analyze': timing,
+            'seconds_per_rate': args.seconds,
+            'busy': args.busy,
+        }
         args.json.write_text(json.dumps(doc, indent=2) + '\n')
     return 0
 

@@ -1,9 +1,12 @@
-"""Test-session isolation for ROS 2.
+"""Test-session isolation for ROS 2, and a busy computer on demand.
 
 Before anything imports rclpy, the session claims a ROS_DOMAIN_ID no other session on this
 machine holds (an flock'ed file per id) and restricts discovery to localhost, so concurrent
 test runs and a user's running graph never see each other. Every process a test starts is
-ended by the `procs` fixture, whatever the outcome.
+ended by the `procs` fixture, whatever the outcome. The `busy` fixture runs N busy processes
+of normal priority for the length of one test (a user's computer is never idle): a test
+parametrized `@pytest.mark.parametrize('busy', [0, 1], indirect=True)` runs once idle and
+once beside one.
 """
 
 from __future__ import annotations
@@ -111,3 +114,20 @@ def procs(tmp_path: Path) -> Iterator[Processes]:
         yield group
     finally:
         group.stop_all()
+
+
+#: What keeps a core busy: a process of normal priority that never sleeps.
+BUSY_LOOP = 'while True: pass'
+
+
+@pytest.fixture
+def busy(request: pytest.FixtureRequest) -> Iterator[int]:
+    """`request.param` (default 0) busy processes for the length of the test."""
+    count = int(getattr(request, 'param', 0))
+    hogs = [subprocess.Popen([sys.executable, '-c', BUSY_LOOP]) for _ in range(count)]
+    try:
+        yield count
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait(timeout=5)

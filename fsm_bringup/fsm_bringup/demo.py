@@ -28,7 +28,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fsm_bringup.launch import START_TIMEOUT_S, STOP_TIMEOUT_S, Graph, check_bag
+from fsm_bringup.launch import (
+    START_TIMEOUT_S,
+    STOP_TIMEOUT_S,
+    Graph,
+    check_bag,
+    expected_streams,
+)
 from fsm_bringup.paramfile import node_params, to_ros_yaml
 
 MODES = ('pid', 'dob', 'arc')
@@ -256,7 +262,10 @@ def run_graph(
             flush=True,
         )
         check = check_bag(
-            out / 'bag', recorder=graph.child('analysis'), measured=f'/{namespace}/measured'
+            out / 'bag',
+            recorder=graph.child('analysis'),
+            namespace=namespace,
+            streams=expected_streams(per_node, namespace),
         )
         for line in check.lines:
             print(line, file=stream, flush=True)

@@ -37,6 +37,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
 from fsm_runtime import markers, shim
 
@@ -173,14 +175,15 @@ class Graph:
         plant = self.child('plant_sim')
         deadline = time.monotonic() + timeout
         while True:
+            # a stop first: a terminal's Ctrl-C reaches the nodes too, which then leave
+            if stop():
+                return 'stopped', [c.name for c in self.children if not c.ready]
             gone = [c for c in self.children if c.proc.poll() is not None]
             if gone:
                 return 'exited', [c.name for c in gone]
             started = plant is None or markers.RUN_STARTED in plant.output()
             if started and all(c.ready for c in self.children):
                 return 'running', []
-            if stop():
-                return 'stopped', [c.name for c in self.children if not c.ready]
             if time.monotonic() >= deadline:
                 return 'timeout', [c.name for c in self.children if not c.ready]
             time.sleep(0.02)
@@ -403,10 +406,36 @@ class BagCheck:
     complete: bool
 
 
-def check_bag(path: Path, *, recorder: Child | None, measured: str) -> BagCheck:
-    """Count what the bag holds per topic and what the recorder reported missing."""
-    from fsm_bag import BagError, bag_info
+#: Above this many messages the bag's stamps are not cross-checked (the recorder's own counts
+#: still are): reading them all would take longer than the run's stop.
+CROSS_CHECK_MAX = 2_000_000
 
+
+def expected_streams(per_node: Mapping[str, Mapping[str, Any]], namespace: str) -> list[str]:
+    """The streams a run of this graph publishes one sample of per measured sample."""
+    ns = '/' + namespace.strip('/')
+    out = [f'{ns}/command']
+    if int(per_node.get('controller', {}).get('state_every', 1)) == 1:
+        out.append(f'{ns}/controller/state')
+    if per_node.get('plant_sim', {}).get('disturbance', 'base_accel') != 'none':
+        out.append(f'{ns}/base_accel')
+    return out
+
+
+def check_bag(
+    path: Path,
+    *,
+    recorder: Child | None,
+    namespace: str,
+    streams: Sequence[str] = (),
+    lockstep: bool = True,
+) -> BagCheck:
+    """Is the bag the whole run? Counts per topic, what the recorder reported missing, and
+    (lock-step) whether every sample of the run has its command, state and acceleration."""
+    from fsm_bag import BagError, bag_info, open_bag
+    from fsm_msgs_py.cdr import header_stamps
+
+    measured = '/' + namespace.strip('/') + '/measured'
     problems: list[str] = []
     if recorder is not None and recorder.killed:
         problems.append(f'the recorder was killed (no progress for {STUCK_S:g} s)')
@@ -417,16 +446,33 @@ def check_bag(path: Path, *, recorder: Child | None, measured: str) -> BagCheck:
     except BagError as exc:
         return BagCheck(lines=(*problems, f'bag {path}: {exc}'), complete=False)
     missing = info.missing
+    counts = {t.name: t.count for t in info.topics}
+    lacking: dict[str, int] = {}
+    if lockstep and counts.get(measured) and info.message_count <= CROSS_CHECK_MAX:
+        with open_bag(path) as bag:
+            run = np.unique(header_stamps(bag.topic_data(measured)[1]))[:-1]
+            for name in streams:
+                got = header_stamps(bag.topic_data(name)[1]) if name in bag.topics else run[:0]
+                lacking[name] = int(np.setdiff1d(run, got).size)
     lines = [f'bag {path}: {info.message_count} messages, {info.status}']
     for t in info.topics:
         lost = missing.get(t.name)
         lines.append(
             f'  {t.name}: {t.count} messages'
             + (f', {lost} missing' if lost else (', none missing' if lost == 0 else ''))
+            + (
+                f', {lacking[t.name]} samples of the run not in the bag'
+                if lacking.get(t.name)
+                else ''
+            )
         )
-    counts = {t.name: t.count for t in info.topics}
     if not counts.get(measured):
         problems.append(f'no {measured} sample in the bag')
+    for name in streams:
+        if not counts.get(name):
+            problems.append(f'no {name} sample in the bag')
+        elif lacking.get(name):
+            problems.append(f'{name}: {lacking[name]} samples of the run not in the bag')
     if any(missing.values()):
         problems.append(f'{sum(missing.values())} samples missing')
     if not missing and recorder is not None and not recorder.killed:
@@ -500,7 +546,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     reason += c.why()
                 break
             time.sleep(0.02)
-    elif state == 'stopped':
+    elif state == 'stopped' or stop['flag']:
         reason = 'interrupted during start-up'
     elif state == 'exited':
         gone = graph.child(names_left[0])
@@ -527,7 +573,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if code == 0 and any(codes.values()):
         code = 1
     if args.record is not None and state == 'running':
-        check = check_bag(args.record, recorder=graph.child('analysis'), measured=f'/{ns}/measured')
+        check = check_bag(
+            args.record,
+            recorder=graph.child('analysis'),
+            namespace=ns,
+            streams=expected_streams(per_node, ns),
+            lockstep=lockstep,
+        )
         for line in check.lines:
             print(f'fsm-launch: {line}')
         if not check.complete:

@@ -15,11 +15,23 @@ a rejection carries the reason in the suite's words.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-__all__ = ['ParamSpec', 'check_value', 'field_spec', 'flatten', 'param', 'replace_dotted']
+__all__ = [
+    'ParamSpec',
+    'SpecRow',
+    'check_value',
+    'field_spec',
+    'flatten',
+    'param',
+    'replace_dotted',
+    'table_specs',
+]
+
+#: One row of a package's table of flat parameters: description, unit, min, max.
+SpecRow = tuple[str, str, float | None, float | None]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,3 +141,21 @@ def replace_dotted(obj: Any, updates: dict[str, Any]) -> Any:
     for head, sub in nested.items():
         direct[head] = replace_dotted(getattr(obj, head), sub)
     return dataclasses.replace(obj, **direct)
+
+
+def table_specs(
+    table: Mapping[str, SpecRow], defaults: Mapping[str, Any], *, runtime: Collection[str] = ()
+) -> tuple[ParamSpec, ...]:
+    """Specs of a table of flat parameters, defaults by name; read-only unless in `runtime`."""
+    return tuple(
+        ParamSpec(
+            name=name,
+            default=defaults[name],
+            description=desc,
+            unit=unit,
+            min=low,
+            max=high,
+            read_only=name not in runtime,
+        )
+        for name, (desc, unit, low, high) in table.items()
+    )

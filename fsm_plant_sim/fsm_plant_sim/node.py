@@ -158,6 +158,14 @@ class PlantNode(Node):
             self.clock_every = int(updates['clock_every'])
         return None
 
+    def _keepalive(self) -> None:
+        """While waiting for a slow reader: the current sample again (`measured` only)."""
+        y = self.plant.measured[0]
+        self.pub_meas.publish(
+            self.meas_codec.encode(float(y[0]), float(y[1]), self.current_stamp, 'measured')
+        )
+        self.resends += 1
+
     def _publish_sample(self, *, resend: bool = False) -> None:
         k = self.plant.k
         stamp = self.stamp_ns(k) if self.lockstep else self.get_clock().now().nanoseconds

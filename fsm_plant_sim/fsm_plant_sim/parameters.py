@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any, Final
 
-from fsm_msgs_py.paramspec import ParamSpec
+from fsm_msgs_py.paramspec import ParamSpec, SpecRow, table_specs
 from fsm_plant_sim.config import PlantConfig, Resonance
 from fsm_plant_sim.errors import PlantError
 
@@ -20,7 +20,7 @@ from fsm_plant_sim.errors import PlantError
 RUNTIME: Final = frozenset({'sensor.noise_rms', 'coupling'})
 
 #: name -> (description, unit, min, max): the core's own checks give the reasons.
-_TABLE: Final[dict[str, tuple[str, str, float | None, float | None]]] = {
+_TABLE: Final[dict[str, SpecRow]] = {
     'model.num': (
         'Numerator of the true plant, highest power first (paper eq. 1)',
         'model unit/V',
@@ -151,19 +151,7 @@ def plant_params(cfg: PlantConfig) -> dict[str, Any]:
 
 def core_specs(cfg: PlantConfig | None = None) -> tuple[ParamSpec, ...]:
     """The plant parameters, defaults from `cfg`."""
-    values = plant_params(cfg or PlantConfig())
-    return tuple(
-        ParamSpec(
-            name=name,
-            default=values[name],
-            description=desc,
-            unit=unit,
-            min=low,
-            max=high,
-            read_only=name not in RUNTIME,
-        )
-        for name, (desc, unit, low, high) in _TABLE.items()
-    )
+    return table_specs(_TABLE, plant_params(cfg or PlantConfig()), runtime=RUNTIME)
 
 
 CORE_SPECS: Final = core_specs()

@@ -26,7 +26,7 @@ import contextlib
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -44,6 +44,9 @@ GATE_STABLE_S: Final = 0.5
 #: `FSM_ACK_WAIT_S` in the environment overrides both (fsm-demo, whose stop has time, lets a
 #: recorder that fell behind take everything).
 ACK_WAIT_S: Final = 0.2
+#: Longest a leaving node waits for its writers to match the readers the graph shows (late
+#: matches were measured at up to 1.5 s under load).
+MATCH_WAIT_S: Final = 3.0
 #: Lock-step writers wait for their readers' acknowledgements every this many samples, which
 #: keeps at most that many unacknowledged in a writer's history (`STREAM_DEPTH`, 10 000) however
 #: full a KEEP_ALL reader's cache is (Fast DDS holds 5000 unread samples, then withholds its
@@ -160,11 +163,17 @@ class Pacer:
         *,
         every: int = PACE_EVERY,
         give_up_s: float = PACE_GIVE_UP_S,
+        keepalive: Callable[[], None] | None = None,
+        keepalive_s: float = 0.5,
     ) -> None:
         self.node = node
         self.publishers = list(publishers)
         self.every = every
         self.give_up_s = give_up_s
+        #: Called every `keepalive_s` while a wait lasts: the plant re-sends its sample, so
+        #: the controller's watchdog sees a paused loop, not a dead plant.
+        self.keepalive = keepalive
+        self.keepalive_s = keepalive_s
         self.samples = 0
         self.waits = 0
         self.waited_s = 0.0
@@ -180,10 +189,15 @@ class Pacer:
     def wait(self) -> float:
         """Block until every reliable reader has acknowledged everything; seconds waited."""
         t0 = time.monotonic()
+        alive_at = t0 + self.keepalive_s
         warned = False
         for pub in self.publishers:
             while not pub.wait_for_all_acked(Duration(nanoseconds=250_000_000)):
-                waited = time.monotonic() - t0
+                now = time.monotonic()
+                waited = now - t0
+                if self.keepalive is not None and now >= alive_at:
+                    self.keepalive()
+                    alive_at = now + self.keepalive_s
                 if pub.get_subscription_count() == 0:
                     break
                 if waited >= self.give_up_s:
@@ -227,13 +241,27 @@ def ack_wait_s(node: Node) -> float:
 
 
 def wait_for_acks(node: Node, budget_s: float) -> None:
-    """Wait up to `budget_s` in all for every publisher's reliable readers to acknowledge."""
+    """Wait up to `budget_s` in all for every publisher's reliable readers to acknowledge.
+
+    First until each writer has matched every reader the graph shows: a writer that matches
+    a reader late (discovery is two-sided) hands its transient-local history over only then,
+    and a writer destroyed before that never delivers it (seen: a 1-s run whose recorder got
+    no command at all).
+    """
     deadline = time.monotonic() + budget_s
+    # at most MATCH_WAIT_S of it: a reader whose QoS can never match must not hold the stop
+    matched_by = min(deadline, time.monotonic() + MATCH_WAIT_S)
+    with contextlib.suppress(Exception):  # best effort: a dead context is no reason to fail
+        pubs = list(node.publishers)
+        while time.monotonic() < matched_by and any(
+            p.get_subscription_count() < node.count_subscribers(p.topic_name) for p in pubs
+        ):
+            time.sleep(0.01)
     for pub in list(node.publishers):
         left = deadline - time.monotonic()
         if left <= 0:
             return
-        with contextlib.suppress(Exception):  # best effort: a dead context is no reason to fail
+        with contextlib.suppress(Exception):
             pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
 

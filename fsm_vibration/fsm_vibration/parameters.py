@@ -9,14 +9,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Final
 
-from fsm_msgs_py.paramspec import ParamSpec
+from fsm_msgs_py.paramspec import ParamSpec, SpecRow, table_specs
 from fsm_vibration.errors import VibrationError
 from fsm_vibration.mount import MountConfig
 from fsm_vibration.source import VibrationConfig
 from fsm_vibration.synth import Tone
 
 #: name -> (description, unit, min, max): the core's own checks give the reasons.
-_TABLE: Final[dict[str, tuple[str, str, float | None, float | None]]] = {
+_TABLE: Final[dict[str, SpecRow]] = {
     'profile': (
         'PSD profile: a name (paper-table, airborne, ...) or a CSV/YAML file',
         '',
@@ -90,19 +90,7 @@ def vibration_params(cfg: VibrationConfig) -> dict[str, Any]:
 
 def core_specs(cfg: VibrationConfig | None = None) -> tuple[ParamSpec, ...]:
     """The vibration parameters (all fixed at start-up), defaults from `cfg`."""
-    values = vibration_params(cfg or VibrationConfig())
-    return tuple(
-        ParamSpec(
-            name=name,
-            default=values[name],
-            description=desc,
-            unit=unit,
-            min=low,
-            max=high,
-            read_only=True,
-        )
-        for name, (desc, unit, low, high) in _TABLE.items()
-    )
+    return table_specs(_TABLE, vibration_params(cfg or VibrationConfig()))
 
 
 CORE_SPECS: Final = core_specs()

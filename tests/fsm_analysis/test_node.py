@@ -15,6 +15,7 @@ sample 0.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import os
 import re
@@ -36,7 +37,7 @@ from std_msgs.msg import Float64MultiArray
 from fsm_analysis.bag_analysis import analyze_bag
 from fsm_analysis.experiment import run_experiment
 from fsm_analysis.scenario import load_scenario
-from fsm_bag import open_bag, read_accel, read_vector3
+from fsm_bag import open_bag, read_accel, read_controller_state, read_vector3
 from fsm_bag.messages import decode_message
 from fsm_bag.stored_qos import Reliability
 from fsm_bringup.paramfile import node_params, to_ros_yaml
@@ -289,6 +290,41 @@ def test_parseval_on_the_analyzed_segment(lockstep) -> None:
     assert case.peaks(1)[0] < 100.0
 
 
+def test_every_header_stamp_of_a_lockstep_bag_is_simulated_time(lockstep) -> None:
+    """One time base per bag: in lock-step every node stamps with simulated time, so each
+    publisher's header stamps only move forward and stay within the run (Foxglove orders and
+    plots by header stamp). The vibration source runs `lead_s` (50 ms) ahead of the plant."""
+    from fsm_bag.messages import decode_message
+
+    with open_bag(lockstep.bag) as bag:
+        last = int(read_vector3(bag, '/fsm/measured').stamp_ns.max())
+        lead = 50_000_000
+        per_publisher: dict[str, list[int]] = {}
+        for topic in ('/fsm/measured', '/fsm/command', '/fsm/base_accel'):
+            info = bag.topics[topic]
+            series = read_accel(bag, topic) if 'Accel' in info.msgtype else read_vector3(bag, topic)
+            per_publisher[topic] = series.stamp_ns.tolist()
+        per_publisher['/fsm/controller/state'] = read_controller_state(
+            bag, '/fsm/controller/state'
+        ).stamp_ns.tolist()
+        _times, data = bag.topic_data('/diagnostics')
+        for raw in data:
+            arr = decode_message(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+            stamp = arr.header.stamp.sec * 1_000_000_000 + arr.header.stamp.nanosec
+            for status in arr.status:
+                per_publisher.setdefault(status.name, []).append(stamp)
+    names = {n for n in per_publisher if n.startswith('/fsm/') and n.count('/') == 2}
+    assert {'/fsm/plant_sim', '/fsm/controller', '/fsm/vibration', '/fsm/analysis'} <= names
+    for name, stamps in per_publisher.items():
+        assert stamps, name
+        assert all(b >= a for a, b in itertools.pairwise(stamps)), (
+            f'{name}: stamps go back: {[(a, b) for a, b in itertools.pairwise(stamps) if b < a][:3]}'
+        )
+        top = last + (lead if name in ('/fsm/base_accel', '/fsm/vibration') else 0)
+        assert min(stamps) >= 0, (name, min(stamps))
+        assert max(stamps) <= top, (name, max(stamps), top)
+
+
 def test_live_statistics_are_published_and_recorded(lockstep) -> None:
     with open_bag(lockstep.bag) as bag:
         stats = [
@@ -320,47 +356,74 @@ def test_live_statistics_are_published_and_recorded(lockstep) -> None:
     assert 'bag closed' in lockstep.logs['analysis']
 
 
-def test_fsm_launch_record(procs, tmp_path) -> None:
-    """The product path: `fsm-launch --record` starts the recorder first; with the plant
-    waiting for it (wait_for_subscribers: 2), the gate and the deferred base_accel the run is
-    recorded (without the deferral the vibration source's first block could go to the
-    recorder only and stall the plant) and the bag is closed when the launcher stops."""
-    params = tmp_path / 'p.yaml'
-    params.write_text(
-        '/fsm/plant_sim:\n  ros__parameters:\n    duration_s: 1.0\n    wait_for_subscribers: 2\n'
-    )
+LOG_TIME = re.compile(r'\[(\d+\.\d+)\] \[fsm\.plant_sim\]: (.*)')
+
+
+def _plant_wall_times(log: str) -> dict[str, float]:
+    """Wall times of the plant's start and stop lines (its rclpy log stamps)."""
+    out = {}
+    for stamp, text in LOG_TIME.findall(log):
+        if text.startswith('graph complete: starting'):
+            out['start'] = float(stamp)
+        elif text.startswith('plant stopped'):
+            out['stop'] = float(stamp)
+    return out
+
+
+@pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
+def test_fsm_launch_record(procs, tmp_path, busy: int) -> None:
+    """The product path: `fsm-launch --duration 1 --record` exits 0 only with a complete bag.
+
+    The duration counts from the plant's first sample, not from spawning (the recorder and
+    the vibration source are still importing then); every topic is in the bag from sample 0
+    to the run's end, the recorder reports nothing missing, and the launcher says so.
+    """
     bag = tmp_path / 'bag'
+    logs_dir = tmp_path / 'logs'
     launch = procs.start(
         [
             str(BIN / 'fsm-launch'),
-            '--params',
-            str(params),
             '--record',
             str(bag),
             '--log-dir',
-            str(tmp_path / 'logs'),
+            str(logs_dir),
             '--duration',
-            '120',
-            '--quiet',
+            '1',
         ],
         name='launch',
         env=ENV,
     )
     assert launch.wait(timeout=150) == 0, procs.output(launch)
-    log = (tmp_path / 'logs' / 'analysis.log').read_text()
-    assert 'bag closed' in log, log
+    out = procs.output(launch)
+    logs = {f.stem: f.read_text() for f in sorted(logs_dir.glob('*.log'))}
+    assert f'bag {bag}:' in out, out
+    assert ', complete' in out, out
+    assert 'missing' in out
+    assert ' 0 missing' not in out
+    assert 'bag closed' in logs['analysis'], logs['analysis']
+    wall = _plant_wall_times(logs['plant_sim'])
+    assert wall['stop'] - wall['start'] >= 1.0, wall
     with open_bag(bag) as b:  # complete, no recovery needed
         stamps = read_vector3(b, '/fsm/measured').stamp_ns
         commands = read_vector3(b, '/fsm/command').stamp_ns
-        assert b.topics['/fsm/base_accel'].count > 0
-    # from sample 0 to the last, although the launcher starts every node at once
-    logs = {f.stem: f.read_text() for f in sorted((tmp_path / 'logs').glob('*.log'))}
-    unique = set(np.unique(stamps).tolist())
-    expected = set(range(0, 5000 * DT_NS + DT_NS, DT_NS))
-    assert unique == expected, _missing(unique, expected, logs)
-    in_run = {s for s in commands.tolist() if s <= 5000 * DT_NS}
-    assert expected - {5000 * DT_NS} <= in_run, _missing(in_run, expected, logs)
-    result = analyze_bag(bag, settle_s=0.2)
+        states = read_controller_state(b, '/fsm/controller/state').stamp_ns
+        accel = read_accel(b, '/fsm/base_accel').stamp_ns
+        custom = b.metadata.custom_data if b.metadata is not None else {}
+    assert custom.get('missing:/fsm/measured') == '0', custom
+    assert all(v == '0' for k, v in custom.items() if k.startswith('missing:')), custom
+    last = int(stamps.max())
+    expected = set(range(0, last + DT_NS, DT_NS))
+    assert len(expected) > 300  # a run of 1 s, at any rate the machine allows
+    assert set(np.unique(stamps).tolist()) == expected, _missing(
+        set(stamps.tolist()), expected, logs
+    )
+    # the plant's final state has no command: every other sample was answered and recorded
+    answered = expected - {last}
+    for name, got in (('command', commands), ('controller/state', states)):
+        got_set = set(got.tolist())
+        assert answered <= got_set, f'{name}: ' + _missing(got_set, answered, logs)
+    assert answered <= set(accel.tolist()), _missing(set(accel.tolist()), answered, logs)
+    result = analyze_bag(bag, settle_s=0.02)
     assert [(s.condition, s.mode) for s in result.segments] == [('vibration', 'pid')]
 
 

@@ -82,7 +82,11 @@ def test_recover_then_info(capsys, tmp_path, good_bag):
     last = bag / 'run_1.mcap'
     last.write_bytes(last.read_bytes()[:-3000])
     code, _, err = _run(capsys, 'info', str(bag))
-    _assert_one_line_error(code, err, "run 'fsm-bag recover' on the bag")
+    _assert_one_line_error(
+        code,
+        err,
+        "is truncated: no MCAP footer/summary (the recorder was killed, or is still writing); 'fsm-bag recover' rebuilds the bag",
+    )
     code, out, err = _run(capsys, 'recover', str(bag), '--out', str(tmp_path / 'fixed'))
     assert code == 0
     assert err == ''

@@ -140,7 +140,9 @@ def test_truncation_anywhere_keeps_a_prefix_of_the_messages(tmp_path, complete_b
         previous = len(got)
         meta = yaml.safe_load((dst / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
         if n % 2 == 0 or got:  # from the old metadata.yaml, or the mcap record before the data
-            assert meta['custom_data'] == {'run': '42'}
+            assert meta['custom_data']['run'] == '42'
+        if report.files[0].status != 'complete':  # and it says the bag was rebuilt
+            assert 'rebuilt by fsm-bag recover' in meta['custom_data']['recovered']
         assert meta['message_count'] == len(got)
     assert previous == len(sent)
 

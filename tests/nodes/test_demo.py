@@ -34,7 +34,10 @@ def _our_processes() -> list[str]:
     return left
 
 
-def test_quick_demo_runs_the_paper_experiment_through_the_graph(tmp_path: Path, procs) -> None:
+@pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
+def test_quick_demo_runs_the_paper_experiment_through_the_graph(
+    tmp_path: Path, procs, busy: int
+) -> None:
     out = tmp_path / 'demo'
     js = tmp_path / 'demo.json'
     proc = procs.start(

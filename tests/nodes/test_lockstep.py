@@ -134,8 +134,9 @@ def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, m
     assert np.max(np.abs(u_graph - trace.command[:, 0, :])) <= 1e-9
 
 
+@pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
 def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
-    tmp_path: Path, procs, listener
+    tmp_path: Path, procs, listener, busy: int
 ) -> None:
     listener.subscribe('/fsm/controller/state', JointState, LISTEN)
     listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)

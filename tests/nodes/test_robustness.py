@@ -39,8 +39,9 @@ def _controller_diag(listener) -> list[tuple[int, str, dict[str, str]]]:
     return out
 
 
+@pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
 def test_watchdog_trips_on_plant_loss_and_recovers(
-    tmp_path: Path, procs, listener, params_file
+    tmp_path: Path, procs, listener, params_file, busy: int
 ) -> None:
     listener.subscribe('/fsm/command', Vector3Stamped, qos_profiles.STREAM_SUB_LOSSLESS)
     listener.subscribe('/diagnostics', DiagnosticArray, qos_profiles.EVENTS)
@@ -201,8 +202,9 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
     assert procs.stop(ctl) == 0
 
 
+@pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_launch_stops_everything_within_2_s(tmp_path: Path, procs, sig: int) -> None:
+def test_launch_stops_everything_within_2_s(tmp_path: Path, procs, sig: int, busy: int) -> None:
     launch = procs.start(
         [str(BIN / 'fsm-launch'), '--log-dir', str(tmp_path / 'logs'), '--duration', '120'],
         name='launch',

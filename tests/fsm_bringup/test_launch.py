@@ -1,0 +1,210 @@
+"""`fsm-launch` tells the truth: exit codes from the bag, the stop protocol, start timeout, --rt."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fsm_bag import open_bag, read_vector3
+from fsm_bringup import launch
+from fsm_runtime import markers
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+BIN = Path(sys.executable).parent
+DT_NS = 200_000
+PID = re.compile(r'^\s+(\w+)\s+pid (\d+)', re.M)
+
+
+def _fsm_bag(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(BIN / 'fsm-bag'), *args], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def _wait(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+
+
+def _running(logs: Path) -> bool:
+    plant = logs / 'plant_sim.log'
+    return plant.exists() and markers.RUN_STARTED in plant.read_text(errors='replace')
+
+
+def _pids(procs, proc) -> dict[str, int]:
+    return {name: int(pid) for name, pid in PID.findall(procs.output(proc))}
+
+
+def test_a_killed_recorder_fails_the_launch_and_the_bag_says_it_was_cut(procs, tmp_path) -> None:
+    bag, logs = tmp_path / 'bag', tmp_path / 'logs'
+    run = procs.start(
+        [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
+    )
+    _wait(lambda: _running(logs), 60, 'the run to start')
+    time.sleep(2.5)  # a flush or two of the recorder (flush_interval_s 1)
+    pids = _pids(procs, run)
+    os.kill(pids['analysis'], signal.SIGKILL)
+    assert run.wait(timeout=90) == 1, procs.output(run)
+    out = procs.output(run)
+    assert 'analysis exited with code -9' in out, out
+    assert 'is truncated' in out, out
+    info = _fsm_bag('info', str(bag))
+    assert info.returncode == 1
+    assert 'is truncated' in info.stderr, info.stderr
+    assert 'fsm-bag recover' in info.stderr, info.stderr
+    assert _fsm_bag('recover', str(bag)).returncode == 0
+    again = _fsm_bag('info', str(bag))
+    assert again.returncode == 0, again.stderr
+    assert re.search(r'Status:\s+recovered: 1 of 1 files rebuilt', again.stdout), again.stdout
+    with open_bag(bag) as b:
+        stamps = read_vector3(b, '/fsm/measured').stamp_ns
+    assert stamps.size > 1000  # what was flushed before the kill is there, from sample 0
+    assert int(stamps.min()) == 0
+
+
+def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tmp_path) -> None:
+    """The recorder is stopped (SIGSTOP) for 4 s: the plant waits for it (pacing) instead of
+    letting its writer history wrap; stopped right after it resumes, the launcher lets it take
+    its backlog, and the bag is complete from sample 0 to the end."""
+    bag, logs = tmp_path / 'bag', tmp_path / 'logs'
+    run = procs.start(
+        [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
+    )
+    _wait(lambda: _running(logs), 60, 'the run to start')
+    time.sleep(1.0)
+    recorder = _pids(procs, run)['analysis']
+    os.kill(recorder, signal.SIGSTOP)
+    time.sleep(4.0)
+    os.kill(recorder, signal.SIGCONT)
+    run.send_signal(signal.SIGINT)
+    assert run.wait(timeout=90) == 0, procs.output(run)
+    out = procs.output(run)
+    assert 'killed' not in out, out
+    plant = (logs / 'plant_sim.log').read_text()
+    assert 'waiting for a slow reader' in plant, plant[-2000:]
+    with open_bag(bag) as b:
+        stamps = np.unique(read_vector3(b, '/fsm/measured').stamp_ns)
+        commands = set(read_vector3(b, '/fsm/command').stamp_ns.tolist())
+    last = int(stamps.max())
+    assert stamps.tolist() == list(range(0, last + DT_NS, DT_NS))
+    assert set(range(0, last, DT_NS)) <= commands
+
+
+def test_a_graph_that_does_not_start_in_time_is_stopped_with_exit_2(procs, tmp_path) -> None:
+    params = tmp_path / 'p.yaml'  # the plant waits for readers that never come
+    params.write_text('/fsm/plant_sim:\n  ros__parameters:\n    wait_for_subscribers: 5\n')
+    run = subprocess.run(
+        [
+            str(BIN / 'fsm-launch'),
+            '--params',
+            str(params),
+            '--log-dir',
+            str(tmp_path / 'logs'),
+            '--start-timeout',
+            '6',
+            '--quiet',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert 'the graph did not start within 6 s' in run.stderr
+    assert 'every node is ready, but the plant did not start' in run.stderr
+
+
+def test_nodes_that_never_become_ready_are_named(tmp_path, monkeypatch, capsys) -> None:
+    stuck = tmp_path / 'stuck-node'
+    stuck.write_text('#!/bin/sh\nexec sleep 120\n')  # never logs its ready line
+    stuck.chmod(0o755)
+    monkeypatch.setitem(launch.EXECUTABLES, 'vibration', str(stuck))
+    t0 = time.monotonic()
+    code = launch.main(
+        ['--log-dir', str(tmp_path / 'logs'), '--start-timeout', '8', '--stop-timeout', '3']
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert 'did not start within 8 s: never ready: vibration' in err, err
+    assert 'vibration (-9, killed)' in err, err  # it ignored SIGINT: killed at the stop timeout
+    assert time.monotonic() - t0 < 30
+
+
+def _sched(pid: int) -> tuple[int, int]:
+    return os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority
+
+
+def _locked_kib(pid: int) -> int:
+    status = Path(f'/proc/{pid}/status').read_text()
+    match = re.search(r'VmLck:\s+(\d+) kB', status)
+    return int(match.group(1)) if match else 0
+
+
+def test_rt_runs_the_loop_under_sched_fifo_with_locked_memory(procs, tmp_path) -> None:
+    logs = tmp_path / 'logs'
+    run = procs.start(
+        [str(BIN / 'fsm-launch'), '--rt', '--log-dir', str(logs), '--duration', '30'],
+        name='launch',
+    )
+    _wait(lambda: _running(logs), 60, 'the run to start')
+    pids = _pids(procs, run)
+    want = {'plant_sim': 80, 'controller': 80, 'vibration': 70}
+    for name, priority in want.items():
+        assert _sched(pids[name]) == (os.SCHED_FIFO, priority), name
+        assert _locked_kib(pids[name]) > 10_000, name  # the whole process, not a page
+        # every thread, the middleware's too
+        for tid in os.listdir(f'/proc/{pids[name]}/task'):
+            assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO, (name, tid)
+        log = (logs / f'{name}.log').read_text()
+        assert f'real time: fifo {priority}, memory locked, gc freeze' in log, log
+    run.send_signal(signal.SIGINT)
+    assert run.wait(timeout=60) == 0, procs.output(run)
+
+
+def test_a_refused_rt_request_is_one_line_and_exit_2() -> None:
+    """Without the privilege (no CAP_SYS_NICE, rtprio limit 0) the node says why, and stops."""
+    setpriv = shutil.which('setpriv')  # util-linux, an essential package on Debian
+    assert setpriv is not None
+
+    def no_rtprio() -> None:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+
+    run = subprocess.run(
+        [
+            setpriv,
+            '--bounding-set=-sys_nice',
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '-p',
+            'rt.policy:=fifo',
+            '-p',
+            'rt.priority:=50',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        preexec_fn=no_rtprio,
+        check=False,
+    )
+    assert run.returncode == 2, run.stdout + run.stderr
+    lines = [ln for ln in run.stderr.splitlines() if 'rt.policy' in ln]
+    assert len(lines) == 1, run.stderr
+    assert 'rt.policy fifo priority 50: not permitted' in lines[0]
+    assert '`ulimit -r` is 0' in lines[0]
