@@ -154,6 +154,7 @@ def run_graph(
     rate = float(per_node['plant_sim']['rate_hz'])
     # controller, recorder and this process's conductor all see sample 0
     per_node['plant_sim'].update({'duration_s': 0.0, 'wait_for_subscribers': 3})
+    per_node['vibration']['wait_for_subscribers'] = 2  # the plant and the recorder
     per_node['vibration']['enabled'] = False
     per_node['controller']['state_every'] = 1
     per_node['analysis']['output'] = str(out / 'bag')

@@ -363,8 +363,9 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         # it takes what is in flight at the stop for as long as it makes progress
         per_node['analysis'].setdefault('drain_timeout_s', float(args.stop_timeout))
         # the controller and the recorder both see sample 0 (unless the user said otherwise)
-        subs = int(per_node['plant_sim'].get('wait_for_subscribers', 1))
-        per_node['plant_sim']['wait_for_subscribers'] = max(subs, 2)
+        for node in ('plant_sim', 'vibration'):
+            subs = int(per_node[node].get('wait_for_subscribers', 1))
+            per_node[node]['wait_for_subscribers'] = max(subs, 2)
     stamp = datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
     log_dir = args.log_dir or Path('runs') / f'{stamp}-launch'
     log_dir.mkdir(parents=True, exist_ok=True)

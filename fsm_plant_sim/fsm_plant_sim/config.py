@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
+from fsm_plant_sim.accelerometer import AccelerometerConfig
 from fsm_plant_sim.errors import PlantError
 
 
@@ -116,6 +118,15 @@ class PlantConfig:
     #: Input-equivalent coupling of the base acceleration: d [V] = k * a [m/s^2] per axis
     #: (tip <- linear x, tilt <- linear y), e.g. an eccentric mirror mass.
     coupling: tuple[float, float] = (0.0, 0.0)
+    #: The disturbance path's own mode (unit DC gain), e.g. the mount's rocking: None = k * a.
+    coupling_path: Resonance | None = None
+    #: Coupling of the base's angular acceleration (x -> tip, y -> tilt) [V/(rad/s^2)]: a part
+    #: of the disturbance the accelerometer on the base does not see.
+    rotation_coupling: tuple[float, float] = (0.0, 0.0)
+    #: How the disturbance varies within a period: held (zero) or linear to the next sample.
+    disturbance_hold: Literal['zero', 'linear'] = 'zero'
+    #: The accelerometer on the mirror base (what a feedforward gets of the acceleration).
+    accelerometer: AccelerometerConfig = field(default_factory=AccelerometerConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'resonances', tuple(self.resonances))
@@ -128,6 +139,19 @@ class PlantConfig:
             f'coupling must be two finite gains (tip, tilt) in V/(m/s^2), got {self.coupling!r}',
         )
         object.__setattr__(self, 'coupling', k)
+        try:
+            r = tuple(float(v) for v in self.rotation_coupling)
+        except (TypeError, ValueError):
+            r = ()
+        _check(
+            len(r) == 2 and all(math.isfinite(v) for v in r),
+            f'rotation_coupling must be two finite gains (tip, tilt), got {self.rotation_coupling!r}',
+        )
+        object.__setattr__(self, 'rotation_coupling', r)
+        _check(
+            self.disturbance_hold in ('zero', 'linear'),
+            f"disturbance_hold must be 'zero' or 'linear', got {self.disturbance_hold!r}",
+        )
         for name in ('gain_error', 'damping_error', 'stiffness_error'):
             v = getattr(self, name)
             _check(math.isfinite(v) and v > -1.0, f'{name} must be > -1 (relative), got {v}')

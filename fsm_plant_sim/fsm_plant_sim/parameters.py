@@ -64,6 +64,40 @@ _TABLE: Final[dict[str, SpecRow]] = {
         None,
         None,
     ),
+    'coupling_path_hz': (
+        'Mode of the disturbance path (the mount rocking, unit DC gain); 0 = a pure gain',
+        'Hz',
+        0.0,
+        None,
+    ),
+    'coupling_path_zeta': ('Damping ratio of the disturbance path mode', '', 0.0, None),
+    'rotation_coupling': (
+        'Base angular acceleration -> disturbance, per axis (unseen by the accelerometer)',
+        'V/(rad/s^2)',
+        None,
+        None,
+    ),
+    'disturbance_hold': (
+        'Disturbance within a period: zero (held at the sample) or linear (to the next sample)',
+        '',
+        None,
+        None,
+    ),
+    'accelerometer.noise_density_ug': ('Accelerometer noise density', 'ug/sqrt(Hz)', 0.0, None),
+    'accelerometer.bandwidth_hz': (
+        'Accelerometer bandwidth (first order); 0 = ideal',
+        'Hz',
+        0.0,
+        None,
+    ),
+    'accelerometer.latency_samples': ('Accelerometer latency', 'samples', 1, None),
+    'accelerometer.scale_error': ('Accelerometer scale-factor error (x, y)', '', None, None),
+    'accelerometer.cross_axis': (
+        'Accelerometer cross-axis sensitivity (x<-y, y<-x)',
+        '',
+        None,
+        None,
+    ),
 }
 
 
@@ -86,9 +120,21 @@ def plant_config_from_params(
     top: dict[str, Any] = {}
     m: dict[str, Any] = {}
     s: dict[str, Any] = {}
+    acc: dict[str, Any] = {}
     for key, value in flat.items():
         head, _, rest = key.partition('.')
-        if head == 'model':
+        if head == 'accelerometer':
+            if rest == 'latency_samples':
+                acc[rest] = int(value)
+            elif rest in ('scale_error', 'cross_axis'):
+                acc[rest] = tuple(float(v) for v in value)
+            else:
+                acc[rest] = float(value)
+        elif key in ('coupling_path_hz', 'coupling_path_zeta'):
+            continue
+        elif key == 'disturbance_hold':
+            top[key] = str(value)
+        elif head == 'model':
             m[rest] = tuple(float(v) for v in value) if rest in ('num', 'den') else float(value)
         elif head == 'sensor':
             if rest in ('noise_color_hz', 'bandwidth_hz'):
@@ -99,7 +145,7 @@ def plant_config_from_params(
                 s[rest] = float(value)
         elif key in ('command_latency_samples', 'substeps'):
             top[key] = int(value)
-        elif key == 'coupling':
+        elif key in ('coupling', 'rotation_coupling'):
             top[key] = tuple(float(v) for v in value)
         elif key not in ('resonance_hz', 'resonance_zeta'):
             top[key] = float(value)
@@ -112,11 +158,17 @@ def plant_config_from_params(
             )
             raise PlantError(msg)
         top['resonances'] = tuple(Resonance(f_hz=f, zeta=z) for f, z in zip(hz, zeta, strict=True))
+    if 'coupling_path_hz' in flat or 'coupling_path_zeta' in flat:
+        old = cfg.coupling_path
+        hz = float(flat.get('coupling_path_hz', old.f_hz if old else 0.0))
+        zeta = float(flat.get('coupling_path_zeta', old.zeta if old else 0.1))
+        top['coupling_path'] = Resonance(f_hz=hz, zeta=zeta) if hz > 0 else None
     try:
         return replace(
             cfg,
             model=replace(model, **m) if m else model,
             sensor=replace(sensor, **s) if s else sensor,
+            accelerometer=replace(cfg.accelerometer, **acc) if acc else cfg.accelerometer,
             **top,
         )
     except (TypeError, ValueError) as exc:
@@ -146,6 +198,15 @@ def plant_params(cfg: PlantConfig) -> dict[str, Any]:
         'command_latency_samples': cfg.command_latency_samples,
         'substeps': cfg.substeps,
         'coupling': list(cfg.coupling),
+        'coupling_path_hz': cfg.coupling_path.f_hz if cfg.coupling_path else 0.0,
+        'coupling_path_zeta': cfg.coupling_path.zeta if cfg.coupling_path else 0.1,
+        'rotation_coupling': list(cfg.rotation_coupling),
+        'disturbance_hold': cfg.disturbance_hold,
+        'accelerometer.noise_density_ug': cfg.accelerometer.noise_density_ug,
+        'accelerometer.bandwidth_hz': cfg.accelerometer.bandwidth_hz,
+        'accelerometer.latency_samples': cfg.accelerometer.latency_samples,
+        'accelerometer.scale_error': list(cfg.accelerometer.scale_error),
+        'accelerometer.cross_axis': list(cfg.accelerometer.cross_axis),
     }
 
 

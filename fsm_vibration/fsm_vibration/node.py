@@ -69,6 +69,7 @@ class VibrationNode(Node):
         self.lockstep = values['time_mode'] == 'lockstep'
         self.enabled = bool(values['enabled'])
         self.gain = float(values['gain'])
+        self.wait_subs = max(1, int(values['wait_for_subscribers']))
         self.lead = max(1, round(float(values['lead_s']) * self.rate))
         self.block = max(1, round(float(values['block_s']) * self.rate))
         try:
@@ -196,7 +197,11 @@ class VibrationNode(Node):
     def _top_up(self) -> None:
         # Nothing before the plant's first /clock: a burst sent to an early subscriber (the
         # recorder) could reach the plant before the plant has matched, and be lost for it.
-        if self.exhausted or self.clock_index < 0 or self.pub.get_subscription_count() < 1:
+        if (
+            self.exhausted
+            or self.clock_index < 0
+            or self.pub.get_subscription_count() < self.wait_subs
+        ):
             return
         target = self.clock_index + self.lead
         n = target - self.next_index
@@ -214,7 +219,7 @@ class VibrationNode(Node):
     # -- real time ----------------------------------------------------------------------------
 
     def _realtime_block(self) -> None:
-        if self.exhausted or self.pub.get_subscription_count() < 1:
+        if self.exhausted or self.pub.get_subscription_count() < self.wait_subs:
             return
         now = self.get_clock().now().nanoseconds
         rows = self._take(self.block)

@@ -148,6 +148,17 @@ NODE_SPECS: Final = (
         read_only=True,
     ),
     ParamSpec(name='replay_loop', default=False, description='Loop the recording', read_only=True),
+    ParamSpec(
+        name='wait_for_subscribers',
+        default=1,
+        description=(
+            'Publish only once base_accel has this many matched readers (the plant, and a '
+            'recorder: fsm-launch --record sets 2, so the recorder gets every sample)'
+        ),
+        min=0,
+        max=100,
+        read_only=True,
+    ),
 )
 
 
