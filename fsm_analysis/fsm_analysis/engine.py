@@ -5,13 +5,20 @@ node's law), `fsm_plant_sim.MirrorPlant` (the plant node's physics) and `fsm_vib
 sources (the vibration node's series) -- at the control rate, vectorized over axes and lanes
 (seeds, conditions): one law and one plant object step every lane at once.
 
-Timing of one sample k (the same as the lock-step graph): the plant reports y_k, the law
-computes u_k from y_k and r_k, the plant applies u_k and d_k and advances to k+1.
+Timing of one sample k (the same as the lock-step graph): the plant reports y_k (and the
+accelerometer's reading z_k), the law computes u_k from y_k and r_k (and the feedforward
+from z_k), the plant applies u_k and d_k and advances to k+1.
+
+The disturbance is given either as input-equivalent volts per sample (`disturbance`, held
+over the period: the paper's set-up) or as the base's motion (`base`): then the plant's
+`DisturbancePath` makes the disturbance of each period from it (the coupling, its path,
+the rotation, the hold within the period) and its `Accelerometer` what the controller
+reads of it -- as the plant node does.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +27,8 @@ from numpy.typing import NDArray
 from fsm_analysis.errors import ScenarioError
 from fsm_control import ControllerConfig, ModeSwitcher
 from fsm_plant_sim import MirrorPlant, PlantConfig
+from fsm_plant_sim.accelerometer import Accelerometer
+from fsm_plant_sim.disturbance import DisturbancePath
 from fsm_vibration import Coupling, VibrationConfig, VibrationSource
 
 FloatArray = NDArray[np.float64]
@@ -40,6 +49,10 @@ class Trace:
     estimate: FloatArray
     #: Mode id in effect at each sample.
     mode_ids: NDArray[np.int64]
+    #: The accelerometer's reading at each sample [m/s^2] (zeros without a base motion).
+    accel: FloatArray | None = None
+    #: The feedforward's share of the command [V] (zeros without feedforward).
+    feedforward: FloatArray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -80,6 +93,50 @@ def vibration_disturbance(
     return out
 
 
+@dataclass(frozen=True, kw_only=True)
+class BaseMotion:
+    """The mirror base's motion of a run, per sample and lane: linear acceleration (x, y)
+    [m/s^2] and angular acceleration (about x, y) [rad/s^2] or None, each (n, lanes, 2)."""
+
+    linear: FloatArray
+    angular: FloatArray | None = None
+
+    def lanes(self, start: int, stop: int) -> BaseMotion:
+        """The motion of lanes [start, stop)."""
+        ang = None if self.angular is None else self.angular[:, start:stop]
+        return BaseMotion(linear=self.linear[:, start:stop], angular=ang)
+
+    @staticmethod
+    def concatenate(parts: Sequence[BaseMotion]) -> BaseMotion:
+        """Lanes side by side (a missing rotation counts as zeros)."""
+        lin = np.concatenate([p.linear for p in parts], axis=1)
+        if all(p.angular is None for p in parts):
+            return BaseMotion(linear=lin)
+        ang = [np.zeros_like(p.linear) if p.angular is None else p.angular for p in parts]
+        return BaseMotion(linear=lin, angular=np.concatenate(ang, axis=1))
+
+
+def base_motion(
+    vibration: VibrationConfig, *, dt: float, n_steps: int, seeds: Sequence[int]
+) -> BaseMotion:
+    """The mirror base's motion, one vibration source per seed (as the vibration node's)."""
+    lin = np.empty((n_steps, len(seeds), 2))
+    ang = np.empty((n_steps, len(seeds), 2)) if vibration.rotation_scale > 0 else None
+    for j, seed in enumerate(seeds):
+        block = VibrationSource(config=_with_seed(vibration, seed), dt=dt, n_axes=2).generate(
+            n_steps
+        )
+        lin[:, j] = block.mirror
+        if ang is not None:
+            ang[:, j] = block.angular
+    return BaseMotion(linear=lin, angular=ang)
+
+
+def still_base(n_steps: int, lanes: int) -> BaseMotion:
+    """A base at rest (the accelerometer then reads its noise only)."""
+    return BaseMotion(linear=np.zeros((n_steps, lanes, 2)))
+
+
 def _with_seed(vibration: VibrationConfig, seed: int) -> VibrationConfig:
     from dataclasses import replace
 
@@ -93,15 +150,18 @@ def simulate(
     n_steps: int,
     seeds: Sequence[int],
     disturbance: FloatArray | None = None,
+    base: BaseMotion | None = None,
     reference: FloatArray | None = None,
-    schedule: Sequence[tuple[int, str]] = (),
+    schedule: Sequence[tuple[int, str | Mapping[str, object]]] = (),
     n_axes: int = 2,
     progress: Progress | None = None,
 ) -> Trace:
     """Run `n_steps` samples of every lane (one lane per seed) with the controller's mode.
 
-    `schedule` switches the mode at given samples, as a user does with a parameter: the
-    switch takes effect at that sample (bumpless, `ModeSwitcher.switch`).
+    `schedule` switches the mode (a name) or sets parameters (a mapping of dotted names,
+    e.g. `{'feedforward.mode': 'adaptive'}`) at given samples, as a user does with a
+    parameter: the change takes effect at that sample (bumpless, `ModeSwitcher.configure`).
+    `disturbance` [V] and `base` (the base's motion) are exclusive.
     """
     dt = controller.loop.dt
     if n_steps < 1:
@@ -113,30 +173,70 @@ def simulate(
         if arr is not None and arr.shape != (n_steps, *shape):
             msg = f'{name} must have shape {(n_steps, *shape)}, got {arr.shape}'
             raise ScenarioError(msg)
+    if base is not None:
+        if disturbance is not None:
+            msg = 'give the disturbance [V] or the base motion, not both'
+            raise ScenarioError(msg)
+        for name, arr in (('base.linear', base.linear), ('base.angular', base.angular)):
+            if arr is not None and arr.shape != (n_steps, lanes, 2):
+                msg = f'{name} must have shape {(n_steps, lanes, 2)}, got {arr.shape}'
+                raise ScenarioError(msg)
+        if n_axes != 2:
+            msg = f'a base motion drives two axes (tip <- x, tilt <- y), got n_axes={n_axes}'
+            raise ScenarioError(msg)
     ctl = ModeSwitcher(config=controller, shape=shape)
     mir = MirrorPlant(config=plant, dt=dt, n_axes=n_axes, seeds=tuple(seeds))
+    path = DisturbancePath(config=plant, dt=dt, lanes=lanes) if base is not None else None
+    sensor = (
+        Accelerometer(config=plant.accelerometer, dt=dt, seeds=tuple(seeds))
+        if base is not None
+        else None
+    )
     measured = np.empty((n_steps, *shape))
     theta = np.empty((n_steps, *shape))
     command = np.empty((n_steps, *shape))
     estimate = np.empty((n_steps, *shape))
+    accel = np.zeros((n_steps, *shape))
+    uff = np.zeros((n_steps, *shape))
     mode_ids = np.empty(n_steps, dtype=np.int64)
     ref = np.zeros((n_steps, *shape)) if reference is None else reference
     dist = np.zeros((n_steps, *shape)) if disturbance is None else disturbance
     switches = dict(schedule)
     tick = max(1, n_steps // 50)
-    law = ctl.law
+    lin = ang = None
+    if base is not None:
+        lin, ang = base.linear, base.angular
     for k in range(n_steps):
         if k in switches:
-            ctl.switch(switches[k])
-            law = ctl.law
+            change = switches[k]
+            if isinstance(change, str):
+                ctl.switch(change)
+            else:
+                ctl.configure(ctl.config.with_updates(change))
         y = mir.measured
         measured[k] = y
         theta[k] = mir.theta
-        u = law.step(y, ref[k])
+        if sensor is not None:
+            z = sensor.reading()
+            accel[k] = z
+            u = ctl.step(y, ref[k], accel=z)
+        else:
+            u = ctl.step(y, ref[k])
+        law = ctl.law
         command[k] = u
+        uff[k] = ctl.feedforward.output
         estimate[k] = law.disturbance_estimate
         mode_ids[k] = law.mode_id
-        mir.step(u, dist[k] if disturbance is not None else None)
+        if path is not None and lin is not None and sensor is not None:
+            nxt = min(k + 1, n_steps - 1)
+            d = path.period(
+                lin[k], lin[nxt], None if ang is None else ang[k], None if ang is None else ang[nxt]
+            )
+            dist[k] = d if d.ndim == 2 else d.mean(axis=0)
+            mir.step(u, d)
+            sensor.push(lin[k])
+        else:
+            mir.step(u, dist[k] if disturbance is not None else None)
         if progress is not None and k % tick == 0:
             progress(k / n_steps)
     if progress is not None:
@@ -151,4 +251,6 @@ def simulate(
         disturbance=dist,
         estimate=estimate,
         mode_ids=mode_ids,
+        accel=accel,
+        feedforward=uff,
     )

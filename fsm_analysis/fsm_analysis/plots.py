@@ -86,3 +86,29 @@ def cumulative_figure(panels: Sequence[tuple[str, Mapping[str, Spectrum]]], path
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+FF_STYLES = {'none': ('#7f7f7f', '-'), 'fixed': ('#ff7f0e', '--'), 'adaptive': ('#9467bd', '-')}
+
+
+def feedforward_asd_figure(
+    panels: Mapping[str, Mapping[str, Spectrum]], path: Path, *, title: str, f_min: float = 1.0
+) -> Path:
+    """Error ASD per feedback mode (one panel each), without and with feedforward (Figure 11
+    style)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+    for ax, (mode, spectra) in zip(axes[0], panels.items(), strict=True):
+        for ff, sp in spectra.items():
+            m = sp.f_hz >= f_min
+            color, style = FF_STYLES.get(ff, ('#000000', ':'))
+            ax.loglog(sp.f_hz[m], sp.asd[m] * 1e6, lw=0.9, color=color, ls=style, label=ff)
+        ax.set_title(f'{_label(mode)}')
+        ax.set_xlabel('frequency [Hz]')
+        ax.grid(which='both', alpha=0.3)
+        ax.legend(title='feedforward')
+    axes[0, 0].set_ylabel('error ASD [urad/sqrt(Hz)]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

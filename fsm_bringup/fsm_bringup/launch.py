@@ -278,6 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
         '--time-mode', choices=('lockstep', 'realtime'), default=None, help='plant time model'
     )
     p.add_argument('--mode', default=None, help='initial control mode')
+    p.add_argument(
+        '--feedforward',
+        default=None,
+        choices=('none', 'fixed', 'adaptive'),
+        help='initial accelerometer feedforward (feedforward.mode)',
+    )
     p.add_argument('--no-vibration', action='store_true', help='run without the vibration source')
     p.add_argument(
         '--rt',
@@ -353,6 +359,8 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         per_node = merge(per_node, user)
     if args.mode is not None:
         per_node['controller']['mode'] = args.mode
+    if args.feedforward is not None:
+        per_node['controller']['feedforward.mode'] = args.feedforward
     if args.time_mode is not None:
         for node in ('plant_sim', 'vibration'):
             per_node[node]['time_mode'] = args.time_mode

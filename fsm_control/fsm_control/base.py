@@ -153,6 +153,7 @@ class ControlLaw(abc.ABC):
         self._e = np.zeros(self.shape)
         self._r_zero = np.zeros(self.shape)
         self._r_zero.flags.writeable = False
+        self._uff_in: FloatArray | None = None
         # History ring (HISTORY_SAMPLES rows per signal), with a view per row.
         hist = HISTORY_SAMPLES
         self._hist_y = np.zeros((hist, *self.shape))
@@ -228,6 +229,8 @@ class ControlLaw(abc.ABC):
         self._c = np.zeros(shape)
         self._mu = np.zeros(shape)
         self._sat = np.zeros(shape)
+        self._uff = np.zeros(shape)
+        self._u_law = np.zeros(shape)
         for arr in self._addon_states():
             arr[...] = 0.0
 
@@ -235,6 +238,17 @@ class ControlLaw(abc.ABC):
     def command(self) -> FloatArray:
         """The last command [V] (saturated)."""
         return self._u
+
+    @property
+    def law_command(self) -> FloatArray:
+        """The law's own share of the last applied command [V]: the command less the
+        feedforward that was added to it (equal to `command` without feedforward)."""
+        return self._u_law
+
+    @property
+    def saturated(self) -> bool:
+        """The last command hit the limit on some element."""
+        return bool(np.any(self._sat))
 
     @property
     def velocity_estimate(self) -> FloatArray:
@@ -251,13 +265,27 @@ class ControlLaw(abc.ABC):
         measured: ArrayLike,
         reference: ArrayLike | None = None,
         velocity: ArrayLike | None = None,
+        feedforward: ArrayLike | None = None,
     ) -> FloatArray:
         """One control period: measured angle and reference [rad] -> command [V].
 
         Inputs that are NaN, infinite or beyond `MEASUREMENT_LIMIT` are rejected per element:
         that element keeps its last good output and its state is left untouched. The returned
         array is a fresh copy and is always finite and within the command limit.
+
+        `feedforward` [V] is added to the law's command before the saturation (a finite array
+        of the law's shape; `fsm_control.feedforward`): the law's own states see only their
+        share of the applied command (`law_command`), so an observer or ARC's p does not take
+        the feedforward for its own doing.
         """
+        if feedforward is None:
+            self._uff_in = None
+        else:
+            uff = np.asarray(feedforward, dtype=float)
+            if uff.shape != self.shape or not np.all(np.isfinite(uff)):
+                msg = f'{self.mode}: feedforward must be finite, of shape {self.shape}'
+                raise ControlError(msg)
+            self._uff_in = uff
         y = np.asarray(measured, dtype=float)
         r = self._r_zero if reference is None else np.asarray(reference, dtype=float)
         shape = self.shape
@@ -307,8 +335,8 @@ class ControlLaw(abc.ABC):
             v=self._v.copy(),
             integ=self._integ.copy(),
             dstate=self._dstate.copy(),
-            u=self._u.copy(),
-            u_unsat=self._u_unsat.copy(),
+            u=self._u_law.copy(),
+            u_unsat=self._u_unsat - self._uff,
             c=self._c.copy(),
             mu=self._mu.copy(),
             sat=self._sat.copy(),
@@ -443,6 +471,9 @@ class ControlLaw(abc.ABC):
         np.multiply(v, self._alpha, out=t2)
         np.subtract(mu, t2, out=u_unsat)
         u_unsat += c
+        uff = self._uff_in
+        if uff is not None:
+            u_unsat += uff
         if not math.isfinite(_sum_reduce(u_unsat, None)):
             # Unreachable with validated inputs (the sum of finite commands overflows only
             # beyond 1e308 V); a last line so that nothing non-finite leaves.
@@ -456,15 +487,23 @@ class ControlLaw(abc.ABC):
         np.subtract(u_unsat, u, out=sat)
         np.sign(sat, out=sat)
         self.stats.saturated_samples += int(np.count_nonzero(sat))
-        self._after_command(u, v)
+        if uff is None:
+            u_law = u
+            self._uff[...] = 0.0
+        else:
+            u_law = np.subtract(u, uff, out=self._u_law)
+            self._uff[...] = uff
+        self._after_command(u_law, v)
         self._y_prev[...] = y
         self._r_prev[...] = r
         self._e_prev[...] = e
         self._c[...] = c
+        if uff is None:
+            self._u_law[...] = u
         i = self._hist_i
         hy, hu, hv = self._hist_rows[i]
         hy[...] = y
-        hu[...] = u
+        hu[...] = u_law
         hv[...] = v
         self._hist_i = i + 1 if i + 1 < HISTORY_SAMPLES else 0
         if self._hist_n < HISTORY_SAMPLES:
@@ -484,6 +523,8 @@ class ControlLaw(abc.ABC):
             self._c,
             self._mu,
             self._sat,
+            self._uff,
+            self._u_law,
             self._fresh,
             *self._addon_states(),
         ]

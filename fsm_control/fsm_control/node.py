@@ -10,6 +10,13 @@ Lock-step: the command carries the stamp of the measurement it answers; a repeat
 Watchdog: no valid measurement for `watchdog_timeout` -> 0 V, ERROR diagnostic, law reset;
 it recovers on the next measurement. NaN/Inf values are held by the law (last good command)
 and counted; malformed messages are counted and dropped.
+
+Feedforward (`feedforward.mode` fixed | adaptive): the node subscribes `accelerometer`
+(AccelStamped, or sensor_msgs/Imu by `accelerometer_type`) once a feedforward is first on.
+A reading passes the same guard as a measurement (finite, within `ACCEL_LIMIT`, the right
+frame, not stale); one that does not, or one that never comes, makes the feedforward fade
+out while the feedback goes on, counted, diagnostics WARN. In lock-step (`stamp` sync) a
+measurement waits for the reading of its own stamp, so the run equals the offline engine.
 """
 
 from __future__ import annotations
@@ -20,13 +27,15 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
 from fsm_control.base import MEASUREMENT_LIMIT
 from fsm_control.errors import ConfigError
+from fsm_control.feedforward import ACCEL_LIMIT
 from fsm_control.parameters import NODE_SPECS, config_from_params, core_updates, parameter_specs
 from fsm_control.switching import ControllerConfig, ModeSwitcher
 from fsm_msgs_py import cdr, convert, topics
@@ -67,6 +76,14 @@ class ControllerNode(Node):
         frame = str(values['measured_frame_id'])
         self.frame = frame.encode() if frame else None
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
+        self.accel_type = str(values['accelerometer_type'])
+        aframe = str(values['accelerometer_frame_id'])
+        self.accel_frame = aframe.encode() if aframe else None
+        sync = str(values['accelerometer_sync'])
+        self.accel_sync = (
+            ('stamp' if bool(values['lossless']) else 'latest') if sync == 'auto' else sync
+        )
+        self.accel_timeout = float(values['accelerometer_timeout'])
         self._pending: ControllerConfig | None = None
         self._lock = threading.Lock()
         declare.on_set_parameters(self, self._validate, NODE_SPECS)
@@ -99,6 +116,18 @@ class ControllerNode(Node):
             self._on_reference,
             qos_profiles.subscriber_qos(topics.REFERENCE, lossless=reliable),
         )
+        self.reliable = reliable
+        self.sub_accel: Any = None
+        self.readings: dict[int, tuple[float, float] | None] = {}  # stamp -> (x, y) or invalid
+        self.latest_reading: tuple[int, tuple[float, float] | None] | None = None
+        self.parked: tuple[bytes, float] | None = None  # a measurement waiting for its reading
+        self.rejected_accels = 0
+        self.wrong_frame_accels = 0
+        self.malformed_accels = 0
+        self.missing_accels = 0
+        self.accel_ok = True
+        if self.config.feedforward.mode != 'none':
+            self._subscribe_accelerometer()
 
         self.reference = np.zeros(2)
         self.stamps = convert.StampSequence(topic=topics.MEASURED.name)
@@ -184,6 +213,8 @@ class ControllerNode(Node):
         old_mode = self.config.mode
         self.switcher.configure(pending)
         self.config = pending
+        if pending.feedforward.mode != 'none' and self.sub_accel is None:
+            self._subscribe_accelerometer()
         if pending.mode != old_mode:
             self.get_logger().info(f'mode {old_mode} -> {pending.mode} at sample {self.samples}')
             self._publish_mode()
@@ -201,7 +232,88 @@ class ControllerNode(Node):
             return
         self.reference = ref
 
-    def _on_measured(self, data: bytes) -> None:
+    # -- accelerometer ------------------------------------------------------------------------
+
+    def _subscribe_accelerometer(self) -> None:
+        msg_type = AccelStamped if self.accel_type == 'accel' else Imu
+        self.sub_accel = self.create_subscription(
+            msg_type,
+            topics.ACCELEROMETER.name,
+            self._on_accel,
+            qos_profiles.subscriber_qos(topics.ACCELEROMETER, lossless=self.reliable),
+            raw=True,
+        )
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(self.accel_timeout / 2.0, 1e-3), self._unpark_stale, clock=steady)
+        self.get_logger().info(
+            f'feedforward input: {topics.ACCELEROMETER.name} ({msg_type.__name__}), '
+            f'sync {self.accel_sync}'
+        )
+
+    def _on_accel(self, data: bytes) -> None:
+        try:
+            if self.accel_type == 'accel':
+                stamp, x, y, _, _ = cdr.decode_accel_unchecked(
+                    data, 'accelerometer', self.accel_frame
+                )
+            else:
+                stamp, x, y = cdr.decode_imu_accel_unchecked(data, 'imu', self.accel_frame)
+        except FrameError as exc:
+            self.wrong_frame_accels += 1
+            if self.wrong_frame_accels == 1:
+                self.get_logger().warning(f'dropping accelerometer readings: {exc}')
+            try:
+                stamp = cdr.header_stamp(data)
+            except (ContractError, IndexError):
+                return
+            reading: tuple[float, float] | None = None
+        except ContractError:
+            self.malformed_accels += 1
+            return
+        else:
+            # the guard of a measurement: finite, physically possible
+            ok = abs(x) <= ACCEL_LIMIT and abs(y) <= ACCEL_LIMIT
+            if not ok:
+                self.rejected_accels += 1
+            reading = (x, y) if ok else None
+        self.latest_reading = (stamp, reading)
+        if self.accel_sync == 'stamp':
+            self.readings[stamp] = reading
+            if len(self.readings) > 64:  # readings nobody asked for (a measurement lost)
+                for old in sorted(self.readings)[:-32]:
+                    del self.readings[old]
+            parked = self.parked
+            if parked is not None and cdr.header_stamp(parked[0]) == stamp:
+                self.parked = None
+                self._on_measured(parked[0])
+
+    def _reading_for(self, stamp: int) -> tuple[bool, tuple[float, float] | None]:
+        """(wait, reading): the reading for the measurement of `stamp`, or wait for it."""
+        if self.sub_accel is None or self.config.feedforward.mode == 'none':
+            return False, None
+        if self.accel_sync == 'stamp':
+            if stamp in self.readings:
+                for old in [s for s in self.readings if s <= stamp]:
+                    reading = self.readings.pop(old)
+                return False, reading
+            # a reading is due when a publisher is matched: wait for it (bounded)
+            return self.sub_accel.get_publisher_count() > 0, None
+        latest = self.latest_reading
+        if latest is None:
+            return False, None
+        age_ns = stamp - latest[0]
+        if abs(age_ns) > self.accel_timeout * 1e9:
+            return False, None
+        return False, latest[1]
+
+    def _unpark_stale(self) -> None:
+        parked = self.parked
+        if parked is not None and time.monotonic() - parked[1] > self.accel_timeout:
+            self.parked = None
+            self.missing_accels += 1
+            self._on_measured(parked[0], give_up=True)
+
+    def _on_measured(self, data: bytes, give_up: bool = False) -> None:
         t0 = time.perf_counter()
         try:
             # NaN/Inf pass here on purpose: the law holds its last good command and counts them
@@ -219,6 +331,12 @@ class ControllerNode(Node):
             self.repeats += 1  # re-sent sample: answer again, do not step twice
             self.pub_cmd.publish(self.last_msg)
             return
+        reading: tuple[float, float] | None = None
+        if not give_up and not self.tripped:
+            wait, reading = self._reading_for(stamp)
+            if wait:
+                self.parked = (data, time.monotonic())  # until its reading comes (bounded)
+                return
         try:
             self.stamps.check(stamp)
         except ContractError:
@@ -238,13 +356,15 @@ class ControllerNode(Node):
             self.tripped = False
             self.get_logger().info('measurements resumed: watchdog cleared')
         law = self.switcher.law
+        self.accel_ok = reading is not None
         if self.tripped:
             u = np.zeros(2)  # until every axis is valid again
         else:
             try:
                 self._apply_pending()
                 law = self.switcher.law
-                u = self.switcher.step(y, self.reference)
+                accel = None if reading is None else np.asarray(reading)
+                u = self.switcher.step(y, self.reference, accel=accel)
                 self.fault = None
             except Exception as exc:  # whatever the law raises, 0 V goes out
                 u = np.zeros(2)
@@ -310,6 +430,13 @@ class ControllerNode(Node):
             'rejected_references': self.rejected_refs,
             'saturated_samples': st.saturated_samples,
             'mode_switches': self.switcher.switches,
+            'feedforward': self.config.feedforward.mode,
+            'feedforward_level': self.switcher.feedforward.level,
+            'feedforward_dropouts': self.switcher.feedforward.dropouts,
+            'rejected_accels': self.rejected_accels,
+            'wrong_frame_accels': self.wrong_frame_accels,
+            'malformed_accels': self.malformed_accels,
+            'missing_accels': self.missing_accels,
             **self.period.summary('period'),
             **self.compute.summary('compute'),
         }
@@ -319,6 +446,8 @@ class ControllerNode(Node):
             return ERROR, f'control law failed, command 0 V: {self.fault}', values
         if st.rejected_inputs or self.malformed or self.wrong_frame:
             return WARN, 'rejected inputs (held last good command)', values
+        if self.config.feedforward.mode != 'none' and not self.accel_ok:
+            return WARN, 'feedforward dropped out: no valid accelerometer reading', values
         return OK, f'running {self.config.mode}', values
 
 

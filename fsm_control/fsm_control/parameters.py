@@ -15,7 +15,7 @@ from typing import Any, Final
 from fsm_control.errors import ConfigError
 from fsm_control.switching import ControllerConfig
 from fsm_msgs_py.paramspec import ParamSpec
-from fsm_msgs_py.units import MIRROR_FRAME
+from fsm_msgs_py.units import BASE_FRAME, MIRROR_FRAME
 
 __all__ = ['NODE_SPECS', 'config_from_params', 'core_specs', 'core_updates', 'parameter_specs']
 
@@ -42,6 +42,45 @@ NODE_SPECS: Final = (
             "wired into measured); '' accepts any"
         ),
         read_only=True,
+    ),
+    ParamSpec(
+        name='accelerometer_type',
+        default='accel',
+        description=(
+            'Message type of the feedforward input on accelerometer: accel '
+            '(geometry_msgs/AccelStamped, linear x, y) or imu (sensor_msgs/Imu, its '
+            'linear_acceleration x, y: what a gimbal IMU publishes)'
+        ),
+        choices=('accel', 'imu'),
+        read_only=True,
+    ),
+    ParamSpec(
+        name='accelerometer_frame_id',
+        default=BASE_FRAME,
+        description="Frame id a reading must carry (others are dropped and counted); '' any",
+        read_only=True,
+    ),
+    ParamSpec(
+        name='accelerometer_sync',
+        default='auto',
+        description=(
+            'stamp: a measurement waits for the reading of its own stamp (deterministic '
+            'lock-step); latest: the newest reading; auto: stamp when lossless, else latest'
+        ),
+        choices=('auto', 'stamp', 'latest'),
+        read_only=True,
+    ),
+    ParamSpec(
+        name='accelerometer_timeout',
+        default=0.01,
+        description=(
+            'A reading older than this (by stamp) than the measurement is stale, and a '
+            'measurement waits at most this long (wall time) for its reading: the '
+            'feedforward then drops out (fades), the feedback goes on'
+        ),
+        unit='s',
+        min=1e-4,
+        max=10.0,
     ),
     ParamSpec(
         name='state_every',

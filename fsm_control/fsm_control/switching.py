@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from fsm_control.base import ControlLaw, NoConfig
 from fsm_control.config import LoopConfig
 from fsm_control.errors import ConfigError
+from fsm_control.feedforward import Feedforward, FeedforwardConfig
 from fsm_control.registry import law_class, modes
 from fsm_msgs_py.paramspec import ParamSpec, flatten, replace_dotted
 
@@ -41,6 +42,8 @@ class ControllerConfig:
     mode: str = 'pid'
     loop: LoopConfig = LoopConfig()
     sections: Mapping[str, Any] = field(default_factory=default_sections)
+    #: The accelerometer feedforward added to whichever law runs (`fsm_control.feedforward`).
+    feedforward: FeedforwardConfig = FeedforwardConfig()
 
     def __post_init__(self) -> None:
         cls = law_class(self.mode)  # raises UnknownModeError with the list of modes
@@ -75,18 +78,23 @@ class ControllerConfig:
         yield from flatten(self.loop)
         for name, section in self.sections.items():
             yield from flatten(section, prefix=f'{name}.')
+        yield from flatten(self.feedforward, prefix='feedforward.')
 
     def with_updates(self, updates: Mapping[str, Any]) -> ControllerConfig:
         """A new, validated config with dotted-name updates; raises ConfigError (reason)."""
         mode = self.mode
         loop_updates: dict[str, Any] = {}
         section_updates: dict[str, dict[str, Any]] = {}
+        ff_updates: dict[str, Any] = {}
         loop_names = {f.name for f in dataclasses.fields(LoopConfig)}
         for key, value in updates.items():
             if key == 'mode':
                 mode = str(value)
                 continue
             head, _, rest = key.partition('.')
+            if head == 'feedforward' and rest:
+                ff_updates[rest] = tuple(value) if isinstance(value, list) else value
+                continue
             if head in loop_names:
                 current = getattr(self.loop, head)
                 grouped = not rest and dataclasses.is_dataclass(current)
@@ -104,11 +112,12 @@ class ControllerConfig:
             sections = dict(self.sections)
             for head, sub in section_updates.items():
                 sections[head] = replace_dotted(sections[head], sub)
+            ff = replace_dotted(self.feedforward, ff_updates) if ff_updates else self.feedforward
         except ConfigError:
             raise
         except (TypeError, KeyError, ValueError, AttributeError) as exc:
             raise ConfigError(str(exc).strip('"')) from exc
-        return ControllerConfig(mode=mode, loop=loop, sections=sections)
+        return ControllerConfig(mode=mode, loop=loop, sections=sections, feedforward=ff)
 
 
 class ModeSwitcher:
@@ -120,6 +129,7 @@ class ModeSwitcher:
         self.law: ControlLaw = law_class(config.mode)(
             loop=config.loop, config=config.section(config.mode), shape=shape
         )
+        self.feedforward = Feedforward(config=config.feedforward, loop=config.loop, shape=shape)
         self.switches = 0
 
     @property
@@ -132,9 +142,20 @@ class ModeSwitcher:
         measured: ArrayLike,
         reference: ArrayLike | None = None,
         velocity: ArrayLike | None = None,
+        accel: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
-        """One control period with the active law."""
-        return self.law.step(measured, reference, velocity)
+        """One control period with the active law and feedforward.
+
+        `accel` is the accelerometer reading [m/s^2] of this sample (None: none); it is used
+        only while `feedforward.mode` is not none.
+        """
+        ff = self.feedforward
+        if not ff.active:
+            return self.law.step(measured, reference, velocity)
+        u_ff = ff.step(accel, measured)
+        u = self.law.step(measured, reference, velocity, feedforward=u_ff)
+        ff.after_command(self.law.command, self.law.saturated)
+        return u
 
     def configure(self, config: ControllerConfig) -> None:
         """Adopt a new config (mode and/or parameters) without a bump in the command."""
@@ -146,6 +167,7 @@ class ModeSwitcher:
         if config.mode != self.config.mode:
             self.switches += 1
         self.law = new
+        self.feedforward.configure(config.feedforward, config.loop)
         self.config = config
 
     def switch(self, mode: str) -> None:
@@ -153,5 +175,6 @@ class ModeSwitcher:
         self.configure(self.config.with_updates({'mode': mode}))
 
     def reset(self) -> None:
-        """Reset the active law."""
+        """Reset the active law and the feedforward."""
         self.law.reset()
+        self.feedforward.reset()

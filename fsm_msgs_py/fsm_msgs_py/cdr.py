@@ -14,7 +14,7 @@ big-endian host), encoding writes little-endian; anything else (XCDR2, garbage) 
 Three kinds of codecs:
 
 - scalar hot-path codecs (`Vector3Codec`, `AccelCodec`, `decode_vector3*`,
-  `decode_accel_xy`): one message per call at 5 kHz; packing with `struct` costs about a
+  `decode_accel*`, `decode_imu_accel_unchecked`): one message per call at 5 kHz; packing with `struct` costs about a
   microsecond where a message object and rclpy's serializer cost 10-20 us. They validate
   as `fsm_msgs_py.convert` does and raise the same typed errors;
 - vectorized stamped codecs (`encode_stamped`, `decode_stamped`, `header_stamps`): numpy
@@ -144,44 +144,80 @@ def decode_vector3_unchecked(
     With `frame` (the encoded frame id), a message in another frame raises FrameError.
     """
     stamp, off, order = _body(data, 3, what)
-    if frame is not None and data[16 : 16 + len(frame) + 1] != frame + b'\x00':
-        end = data.find(b'\x00', 16)
-        got = data[16 : end if end >= 0 else 16].decode(errors='replace')
-        msg = f'{what}: frame {got!r}, expected {frame.decode()!r}'
-        raise FrameError(msg)
+    if frame is not None:
+        _check_frame(data, frame, what)
     x, y, _ = _V3[order].unpack_from(data, off)
     return stamp, x, y
 
 
-def decode_accel_xy(data: bytes, what: str = 'acceleration') -> tuple[int, float, float]:
-    """Serialized AccelStamped -> (stamp ns, linear x, linear y); all six values finite."""
+def _check_frame(data: bytes, frame: bytes, what: str) -> None:
+    if data[16 : 16 + len(frame) + 1] != frame + b'\x00':
+        end = data.find(b'\x00', 16)
+        got = data[16 : end if end >= 0 else 16].decode(errors='replace')
+        msg = f'{what}: frame {got!r}, expected {frame.decode()!r}'
+        raise FrameError(msg)
+
+
+#: sensor_msgs/Imu after its header: orientation (4), its covariance (9), angular velocity
+#: (3), its covariance (9), linear acceleration (3), its covariance (9): all float64.
+_IMU_DOUBLES: Final = 37
+_IMU_LINEAR: Final = 25
+
+
+def decode_accel_unchecked(
+    data: bytes, what: str = 'acceleration', frame: bytes | None = None
+) -> tuple[int, float, float, float, float]:
+    """Serialized AccelStamped -> (stamp ns, linear x, y, angular x, y); NaN/Inf pass (the
+    feedforward's guard counts them). With `frame`, another frame id raises FrameError."""
+    stamp, off, order = _body(data, 6, what)
+    if frame is not None:
+        _check_frame(data, frame, what)
+    lx, ly, _, ax, ay, _ = _V6[order].unpack_from(data, off)
+    return stamp, lx, ly, ax, ay
+
+
+def decode_imu_accel_unchecked(
+    data: bytes, what: str = 'imu', frame: bytes | None = None
+) -> tuple[int, float, float]:
+    """Serialized sensor_msgs/Imu -> (stamp ns, linear acceleration x, y); NaN/Inf pass."""
+    stamp, off, order = _body(data, _IMU_DOUBLES, what)
+    if frame is not None:
+        _check_frame(data, frame, what)
+    x, y, _ = _V3[order].unpack_from(data, off + 8 * _IMU_LINEAR)
+    return stamp, x, y
+
+
+def decode_accel(data: bytes, what: str = 'acceleration') -> tuple[int, float, float, float, float]:
+    """Serialized AccelStamped -> (stamp ns, linear x, y, angular x, y); all six finite."""
     stamp, off, order = _body(data, 6, what)
     vals = _V6[order].unpack_from(data, off)
     if not all(math.isfinite(v) for v in vals):
         msg = f'{what} must be finite, got {list(vals)}'
         raise NonFiniteError(msg)
-    return stamp, vals[0], vals[1]
+    return stamp, vals[0], vals[1], vals[3], vals[4]
 
 
 class AccelCodec:
-    """AccelStamped with a fixed frame id (linear x, y, z; angular 0)."""
+    """AccelStamped with a fixed frame id (linear x, y, z; angular x, y, default 0)."""
 
     def __init__(self, frame_id: str) -> None:
         self.frame_id = frame_id
         self._frame, _ = _frame(frame_id)
         self._len = len(frame_id.encode()) + 1
 
-    def encode(self, x: float, y: float, z: float, stamp_ns: int) -> bytes:
+    def encode(
+        self, x: float, y: float, z: float, stamp_ns: int, ax: float = 0.0, ay: float = 0.0
+    ) -> bytes:
         """Serialized AccelStamped; rejects NaN/Inf and bad stamps."""
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            msg = f'linear acceleration must be finite, got [{x}, {y}, {z}]'
+        if not all(math.isfinite(v) for v in (x, y, z, ax, ay)):
+            msg = f'acceleration must be finite, got linear [{x}, {y}, {z}] angular [{ax}, {ay}]'
             raise NonFiniteError(msg)
         sec, nanosec = _stamp_fields(stamp_ns)
         return (
             _ENCAPSULATION
             + _HEAD['<'].pack(sec, nanosec, self._len)
             + self._frame
-            + _V6['<'].pack(x, y, z, 0.0, 0.0, 0.0)
+            + _V6['<'].pack(x, y, z, ax, ay, 0.0)
         )
 
 

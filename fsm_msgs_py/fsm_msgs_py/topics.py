@@ -53,6 +53,16 @@ BASE_ACCEL: Final = TopicSpec(
     unit='m/s^2, rad/s^2',
     description='Acceleration of the mirror base (after the mount): linear x -> tip, y -> tilt.',
 )
+ACCELEROMETER: Final = TopicSpec(
+    name='accelerometer',
+    type='geometry_msgs/msg/AccelStamped',
+    unit='m/s^2',
+    description=(
+        'What the accelerometer on the mirror base reads (its noise, bandwidth, latency, scale '
+        'and cross-axis errors): linear x, y. Stamp = the sample it comes with. The '
+        'feedforward input (a gimbal IMU may stand in: sensor_msgs/Imu, by parameter).'
+    ),
+)
 CONTROLLER_STATE: Final = TopicSpec(
     name='controller/state',
     type='sensor_msgs/msg/JointState',
@@ -112,6 +122,7 @@ ALL_TOPICS: Final = (
     REFERENCE,
     COMMAND,
     BASE_ACCEL,
+    ACCELEROMETER,
     CONTROLLER_STATE,
     CONTROLLER_MODE,
     ERROR_STATS,
@@ -127,6 +138,7 @@ DEFAULT_RECORD_TOPICS: Final = (
     REFERENCE.name,
     COMMAND.name,
     BASE_ACCEL.name,
+    ACCELEROMETER.name,
     CONTROLLER_STATE.name,
     CONTROLLER_MODE.name,
     CLOCK.name,

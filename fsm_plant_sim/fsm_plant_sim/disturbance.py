@@ -55,6 +55,10 @@ class DisturbancePath:
             self._path = (Ad, Bd[:, 0], Cd[0], Dd[0])
         self.reset()
 
+    def set_coupling(self, coupling: ArrayLike) -> None:
+        """A new coupling k (the plant's run-time parameter); the path keeps its state."""
+        self._k = np.asarray(coupling, dtype=float).reshape(2)
+
     @property
     def plain(self) -> bool:
         """k * a held over the period: one value per period (the plant's fast path)."""

@@ -1,4 +1,4 @@
-"""Plant simulator node: command + base_accel -> measured (and /clock in lock-step).
+"""Plant simulator node: command + base_accel -> measured, accelerometer (and /clock).
 
 Lock-step (default for experiments): the node owns simulated time. It publishes sample k
 (`measured`, stamped t_k, and `/clock`), waits until the command stamped t_k -- and, with a
@@ -9,6 +9,12 @@ answers a repeated stamp with the same command), so a lost message cannot stall 
 
 Real-time: a wall-clock timer at `rate_hz` applies the latest command and the latest base
 acceleration; stamps are the node's clock; timing statistics go to /diagnostics.
+
+The base acceleration becomes the disturbance of each period through the plant's
+`DisturbancePath` (coupling, path mode, rotation, the hold within the period: with the
+linear hold, lock-step waits for sample k+1 as well), and the accelerometer on the base
+(`Accelerometer`: noise, bandwidth, latency, scale and cross-axis errors) is published on
+`accelerometer` with every sample, before `measured`, whenever someone subscribes.
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError
-from fsm_msgs_py.units import MIRROR_FRAME
+from fsm_msgs_py.units import BASE_FRAME, MIRROR_FRAME
+from fsm_plant_sim.accelerometer import Accelerometer
+from fsm_plant_sim.disturbance import DisturbancePath
 from fsm_plant_sim.errors import PlantError
 from fsm_plant_sim.parameters import (
     CORE_SPECS,
@@ -67,7 +75,12 @@ class PlantNode(Node):
             raise SystemExit(msg) from exc
         self.seed = int(values['seed'])
         self.plant = MirrorPlant(config=self.config, dt=self.dt, n_axes=2, seeds=(self.seed,))
-        self.coupling = np.asarray(self.config.coupling)
+        self.path = DisturbancePath(config=self.config, dt=self.dt, lanes=1)
+        self.sensor = Accelerometer(
+            config=self.config.accelerometer, dt=self.dt, seeds=(self.seed,)
+        )
+        # the linear hold needs sample k+1 of the base acceleration to step period k
+        self.look_ahead = 1 if self.config.disturbance_hold == 'linear' else 0
         declare.on_set_parameters(self, self._validate, NODE_SPECS)
         self.finished = threading.Event()
 
@@ -77,6 +90,15 @@ class PlantNode(Node):
         self.pub_clock = self.create_publisher(
             ClockMsg, topics.CLOCK.name, qos_profiles.publisher_qos(topics.CLOCK)
         )
+        self.pub_accel = self.create_publisher(
+            AccelStamped,
+            topics.ACCELEROMETER.name,
+            qos_profiles.publisher_qos(topics.ACCELEROMETER),
+        )
+        self.accel_codec = cdr.AccelCodec(BASE_FRAME)
+        # Published only while someone listens (a message per sample on the hot path); the
+        # graph is polled off the hot path, and fixed before a lock-step run starts.
+        self.accel_wanted = False
         reliable = self.lockstep
         # raw: the CDR bytes, decoded by fsm_msgs_py.cdr (the hot path, see cdr.py)
         self.create_subscription(
@@ -97,7 +119,7 @@ class PlantNode(Node):
         self.meas_codec = cdr.Vector3Codec(MIRROR_FRAME)
 
         self.accel: dict[int, np.ndarray] = {}
-        self.latest_accel = np.zeros(2)
+        self.latest_accel = np.zeros(4)  # linear x, y; angular x, y
         self.latest_cmd = np.zeros((1, 2))
         self.pending_cmd: np.ndarray | None = None
         self.started = False
@@ -114,6 +136,7 @@ class PlantNode(Node):
         self.steps_t0 = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.start_timer = self.create_timer(0.02, self._try_start, clock=steady)
+        self.create_timer(0.05, self._poll_accel_listeners, clock=steady)
         if self.lockstep:
             self.create_timer(min(0.1, self.resend_timeout / 2), self._resend, clock=steady)
         # Lock-step: the readers' pace is the loop's (fsm_runtime.lossless.Pacer).
@@ -134,6 +157,10 @@ class PlantNode(Node):
 
     # -- helpers ------------------------------------------------------------------------------
 
+    def _poll_accel_listeners(self) -> None:
+        if self.started or not self.lockstep:
+            self.accel_wanted = lossless.listened(self, self.pub_accel, topics.ACCELEROMETER.name)
+
     def _time_base(self) -> int:
         """The run's clock: simulated time in lock-step, the node's clock in real time."""
         return self.current_stamp if self.lockstep else self.get_clock().now().nanoseconds
@@ -150,7 +177,7 @@ class PlantNode(Node):
             except PlantError as exc:
                 return str(exc)
             self.config = new
-            self.coupling = np.asarray(new.coupling)
+            self.path.set_coupling(new.coupling)
             self.plant._sigma = new.sensor.noise_rms
         if 'resend_timeout' in updates:
             self.resend_timeout = float(updates['resend_timeout'])
@@ -170,6 +197,9 @@ class PlantNode(Node):
         k = self.plant.k
         stamp = self.stamp_ns(k) if self.lockstep else self.get_clock().now().nanoseconds
         y = self.plant.measured[0]
+        if self.accel_wanted:
+            z = self.sensor.reading()[0]
+            self.pub_accel.publish(self.accel_codec.encode(float(z[0]), float(z[1]), 0.0, stamp))
         self.pub_meas.publish(self.meas_codec.encode(float(y[0]), float(y[1]), stamp, 'measured'))
         # /clock after the sample: the controller's answer does not wait for it. A re-sent
         # sample always comes with /clock, which tells the vibration source where we wait.
@@ -185,12 +215,18 @@ class PlantNode(Node):
         if self.started:
             return
         needed = [topics.COMMAND.name, *([topics.BASE_ACCEL.name] if self.use_accel else [])]
+        # Every accelerometer reader the graph shows must have matched: a lock-step
+        # feedforward then gets the reading of every sample from sample 0.
+        n_accel = self.count_subscribers(topics.ACCELEROMETER.name)
         complete = lossless.graph_complete(
-            self, subscribers=[(self.pub_meas, self.wait_subs)], publishers=needed
+            self,
+            subscribers=[(self.pub_meas, self.wait_subs), (self.pub_accel, n_accel)],
+            publishers=needed,
         )
         if not self.settle.update(complete):
             return
         self.started = True
+        self.accel_wanted = n_accel > 0
         self.start_timer.cancel()
         self.steps_t0 = time.monotonic()
         self.get_logger().info(markers.RUN_STARTED)
@@ -223,11 +259,11 @@ class PlantNode(Node):
 
     def _on_accel(self, data: bytes) -> None:
         try:
-            stamp, ax, ay = cdr.decode_accel_xy(data)
+            stamp, lx, ly, ax, ay = cdr.decode_accel(data)
         except ContractError:
             self.bad_accels += 1
             return
-        a = np.array((ax, ay))
+        a = np.array((lx, ly, ax, ay))
         if not self.lockstep:
             self.latest_accel = a
             return
@@ -236,33 +272,46 @@ class PlantNode(Node):
             self.late_accels += 1
             return
         self.accel[index] = a
-        if self.pending_cmd is not None and index == self.plant.k:
+        if self.pending_cmd is not None and index == self.plant.k + self.look_ahead:
             self._advance()
 
     def _advance(self) -> None:
         k = self.plant.k
+        a = nxt = None
         if self.use_accel:
-            a = self.accel.pop(k, None)
-            if a is None:
+            a = self.accel.get(k)
+            nxt = self.accel.get(k + 1) if self.look_ahead else a
+            if a is None or nxt is None:
                 # Wait for the vibration source. It stays a lead ahead of /clock; with a
                 # /clock sparser than that lead it would wait for us: tell it where we are.
                 if self.clock_k != k:
                     self.pub_clock.publish(convert.clock_msg(self.current_stamp))
                     self.clock_k = k
                 return
-            d = (self.coupling * a)[None, :]
-        else:
-            d = None
         u, self.pending_cmd = self.pending_cmd, None
         if u is None:
             return
-        self.plant.step(u, d)
+        if a is not None and nxt is not None:
+            del self.accel[k]
+            self._step(u, a, nxt)
+        else:
+            self._step(u, None, None)
         if self.duration and self.plant.k * self.dt >= self.duration - 0.5 * self.dt:
             self._publish_sample()
             self.get_logger().info(f'simulated {self.plant.k} samples ({self.duration:g} s): done')
             self.finished.set()
             return
         self._publish_sample()
+
+    def _step(self, u: np.ndarray, a: np.ndarray | None, nxt: np.ndarray | None) -> None:
+        """Period k with command u and base acceleration a_k (and a_{k+1}) [lin x, y, ang x, y]."""
+        if a is None or nxt is None:
+            self.plant.step(u, None)
+            self.sensor.push(np.zeros((1, 2)))
+            return
+        d = self.path.period(a[None, :2], nxt[None, :2], a[None, 2:], nxt[None, 2:])
+        self.plant.step(u, d)
+        self.sensor.push(a[None, :2])
 
     def _resend(self) -> None:
         if (
@@ -283,8 +332,8 @@ class PlantNode(Node):
             # a tick that comes k periods late stands for k-1 missed cycles
             self.missed_cycles += max(0, round((now - last) / self.dt) - 1)
         self.period.tick(now)
-        d = (self.coupling * self.latest_accel)[None, :] if self.use_accel else None
-        self.plant.step(self.latest_cmd, d)
+        a = self.latest_accel if self.use_accel else None
+        self._step(self.latest_cmd, a, a)
         self._publish_sample()
         if self.duration and self.plant.k * self.dt >= self.duration:
             self.finished.set()

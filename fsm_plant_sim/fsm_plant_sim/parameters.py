@@ -160,9 +160,9 @@ def plant_config_from_params(
         top['resonances'] = tuple(Resonance(f_hz=f, zeta=z) for f, z in zip(hz, zeta, strict=True))
     if 'coupling_path_hz' in flat or 'coupling_path_zeta' in flat:
         old = cfg.coupling_path
-        hz = float(flat.get('coupling_path_hz', old.f_hz if old else 0.0))
-        zeta = float(flat.get('coupling_path_zeta', old.zeta if old else 0.1))
-        top['coupling_path'] = Resonance(f_hz=hz, zeta=zeta) if hz > 0 else None
+        path_hz = float(flat.get('coupling_path_hz', old.f_hz if old else 0.0))
+        path_zeta = float(flat.get('coupling_path_zeta', old.zeta if old else 0.1))
+        top['coupling_path'] = Resonance(f_hz=path_hz, zeta=path_zeta) if path_hz > 0 else None
     try:
         return replace(
             cfg,

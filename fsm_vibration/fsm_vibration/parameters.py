@@ -32,6 +32,13 @@ _TABLE: Final[dict[str, SpecRow]] = {
     'tone_phase_rad': ('Tone phases (empty: all 0)', 'rad', None, None),
     'seed': ('Random seed (same seed: same series)', '', 0, None),
     'resolution_hz': ('Frequency resolution of the synthesis filter', 'Hz', 0.0, None),
+    'rotation_scale': (
+        'Angular acceleration of the base: an independent series of the same spectrum, '
+        'times this (0: none); what a linear accelerometer misses',
+        '(rad/s^2)/(m/s^2)',
+        0.0,
+        None,
+    ),
 }
 
 
@@ -68,6 +75,7 @@ def vibration_config_from_params(flat: Mapping[str, Any]) -> VibrationConfig:
         mount=mount,
         seed=int(flat.get('seed', 0)),
         resolution_hz=float(flat.get('resolution_hz', base.resolution_hz)),
+        rotation_scale=float(flat.get('rotation_scale', base.rotation_scale)),
     )
 
 
@@ -85,6 +93,7 @@ def vibration_params(cfg: VibrationConfig) -> dict[str, Any]:
         'tone_phase_rad': [t.phase_rad for t in cfg.tones],
         'seed': cfg.seed if cfg.seed is not None else 0,
         'resolution_hz': cfg.resolution_hz,
+        'rotation_scale': cfg.rotation_scale,
     }
 
 

@@ -13,7 +13,7 @@ import abc
 import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -28,10 +28,13 @@ from fsm_vibration.synth import RandomVibration, Tone
 
 @dataclass(frozen=True, kw_only=True)
 class VibrationBlock:
-    """Table and mirror-base acceleration, each shape (n, n_axes) [m/s^2]."""
+    """Table and mirror-base linear acceleration, each shape (n, n_axes) [m/s^2], and the
+    mirror base's angular acceleration about the same axes (n, n_axes) [rad/s^2] (zeros
+    unless the source has a rotation)."""
 
     table: FloatArray
     mirror: FloatArray
+    angular: FloatArray
 
     def __len__(self) -> int:
         return int(self.table.shape[0])
@@ -51,8 +54,16 @@ class VibrationConfig:
     mount: MountConfig | None = field(default_factory=MountConfig)
     seed: int | None = 0
     resolution_hz: float = 1.0
+    #: Angular acceleration of the mirror base [rad/s^2 per m/s^2]: a series of the same
+    #: spectrum as the linear one, through the same mount, but independent of it (its own
+    #: noise streams of the seed), scaled by this factor; 0 = no rotation. A rocking base, a
+    #: second excitation point: the part of the disturbance a linear accelerometer misses.
+    rotation_scale: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.rotation_scale) and self.rotation_scale >= 0.0):
+            msg = f'rotation_scale must be finite and >= 0, got {self.rotation_scale!r}'
+            raise VibrationError(msg)
         if isinstance(self.profile, os.PathLike):
             object.__setattr__(self, 'profile', os.fspath(self.profile))
         if not isinstance(self.profile, str | PsdProfile) or self.profile == '':
@@ -125,15 +136,18 @@ class _BlockSource(abc.ABC):
 
     dt: float
     n_axes: int
+    #: Columns of an internal block: table | mirror (2 n_axes), | angular (3 n_axes).
+    _width: int
 
-    def __init__(self, *, total_samples: int | None) -> None:
+    def __init__(self, *, total_samples: int | None, rotation: bool = False) -> None:
         self._total_samples = total_samples
         self._samples_emitted = 0
-        self._queue = BlockQueue(self._stream().__next__, 2 * self.n_axes)
+        self._width = (3 if rotation else 2) * self.n_axes
+        self._queue = BlockQueue(self._stream().__next__, self._width)
 
     @abc.abstractmethod
     def _stream(self) -> Iterator[FloatArray]:
-        """The internal blocks of the source, each (block, 2 * n_axes): table | mirror."""
+        """The internal blocks of the source, each (block, width): table | mirror [| angular]."""
 
     @property
     def samples_emitted(self) -> int:
@@ -143,8 +157,11 @@ class _BlockSource(abc.ABC):
     def _split(self, rows: FloatArray) -> VibrationBlock:
         # Contiguous copies: consumers (message conversion, recorders) expect plain arrays.
         n = self.n_axes
+        angular = rows[:, 2 * n :] if self._width > 2 * n else np.zeros((len(rows), n))
         return VibrationBlock(
-            table=np.ascontiguousarray(rows[:, :n]), mirror=np.ascontiguousarray(rows[:, n:])
+            table=np.ascontiguousarray(rows[:, :n]),
+            mirror=np.ascontiguousarray(rows[:, n : 2 * n]),
+            angular=np.ascontiguousarray(angular),
         )
 
     def _check(self, n: int, emitted: int) -> int:
@@ -170,11 +187,11 @@ class _BlockSource(abc.ABC):
     def generate(self, n: int) -> VibrationBlock:
         """The first `n` samples of the series (the streaming position is not touched)."""
         n = self._check(n, 0)
-        return self._split(BlockQueue(self._stream().__next__, 2 * self.n_axes).take(n))
+        return self._split(BlockQueue(self._stream().__next__, self._width).take(n))
 
     def reset(self) -> None:
         """Restart at sample 0 (the same series again)."""
-        self._queue = BlockQueue(self._stream().__next__, 2 * self.n_axes)
+        self._queue = BlockQueue(self._stream().__next__, self._width)
         self._samples_emitted = 0
 
 
@@ -190,16 +207,26 @@ class VibrationSource(_BlockSource):
         if config.mount is not None:
             # Fail early (Nyquist) and size the pre-roll that makes the mount stationary.
             warmup = MountFilter(config.mount, dt=self.dt, n_axes=self.n_axes).warmup_samples
+        rotation = config.rotation_scale > 0.0
+        # With a rotation the synthesis runs 2 n_axes axes: the first n_axes are the linear
+        # series (bitwise those of a source without rotation: per-axis child streams of the
+        # seed), the others the independent angular ones.
         self.synth = RandomVibration(
             self.profile,
             dt=self.dt,
-            n_axes=self.n_axes,
+            n_axes=(2 if rotation else 1) * self.n_axes,
             seed=config.seed,
-            tones=config.tones,
+            # tones shake the base, not its rotation: 'all axes' means the linear ones
+            tones=tuple(
+                t
+                if t.axes is not None or not rotation
+                else replace(t, axes=tuple(range(self.n_axes)))
+                for t in config.tones
+            ),
             resolution_hz=config.resolution_hz,
             preroll_samples=warmup,
         )
-        super().__init__(total_samples=None)
+        super().__init__(total_samples=None, rotation=rotation)
 
     @property
     def seed(self) -> int:
@@ -208,11 +235,16 @@ class VibrationSource(_BlockSource):
 
     def _stream(self) -> Iterator[FloatArray]:
         mount = self.config.mount
-        filt = None if mount is None else MountFilter(mount, dt=self.dt, n_axes=self.n_axes)
+        n, width = self.n_axes, self.synth.n_axes
+        filt = None if mount is None else MountFilter(mount, dt=self.dt, n_axes=width)
+        scale = self.config.rotation_scale
         for i, table in enumerate(self.synth.blocks()):
             mirror = table if filt is None else filt.process(table)
             if i >= self.synth.preroll_blocks:
-                yield np.hstack((table, mirror))
+                if width == n:
+                    yield np.hstack((table, mirror))
+                else:
+                    yield np.hstack((table[:, :n], mirror[:, :n], scale * mirror[:, n:]))
 
 
 class ReplaySource(_BlockSource):

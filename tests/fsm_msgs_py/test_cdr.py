@@ -52,7 +52,7 @@ def test_accel_round_trip(x: float, y: float, z: float, stamp: int, frame: str) 
     assert (msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) == (0.0, 0.0, 0.0)
     assert msg.header.frame_id == frame
     ref = convert.accel_to_msg((x, y, z), None, stamp_ns=stamp, frame_id=frame)
-    assert cdr.decode_accel_xy(serialize_message(ref)) == (stamp, x, y)
+    assert cdr.decode_accel(serialize_message(ref))[:3] == (stamp, x, y)
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
@@ -70,7 +70,7 @@ def test_non_finite_is_rejected_like_convert(bad: float) -> None:
     acc = convert.accel_to_msg((0.0, 0.0, 0.0), None, stamp_ns=1, frame_id='b')
     acc.accel.angular.z = bad
     with pytest.raises(NonFiniteError):
-        cdr.decode_accel_xy(serialize_message(acc))
+        cdr.decode_accel(serialize_message(acc))
 
 
 def test_bad_stamps_and_malformed_bytes() -> None:
@@ -88,7 +88,7 @@ def test_bad_stamps_and_malformed_bytes() -> None:
     with pytest.raises(MessageTypeError, match='CDR'):
         cdr.decode_vector3(b'\x01' * 60)
     with pytest.raises(MessageTypeError):
-        cdr.decode_accel_xy(good)  # a Vector3Stamped is too short for an AccelStamped
+        cdr.decode_accel(good)  # a Vector3Stamped is too short for an AccelStamped
 
 
 @given(x=finite, y=finite, stamp=stamps, frame=frames)
@@ -111,7 +111,7 @@ def test_big_endian_cdr_from_a_second_serializer_decodes(
         ),
     )
     data = TS.serialize_cdr(acc, 'geometry_msgs/msg/AccelStamped', little_endian=False)
-    assert cdr.decode_accel_xy(bytes(data)) == (stamp, x, y)
+    assert cdr.decode_accel(bytes(data))[:3] == (stamp, x, y)
 
 
 def test_the_frame_is_checked_when_asked() -> None:
@@ -274,3 +274,44 @@ def test_the_controller_state_codec_rejects_what_the_converter_rejects() -> None
         codec.encode(0, 'a/b', 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     with pytest.raises(StampError):
         codec.encode(-1, 'pid', 0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+
+
+@given(lin=st.tuples(finite, finite), ang=st.tuples(finite, finite), stamp=stamps, frame=frames)
+def test_accel_angular_round_trip(
+    lin: tuple[float, float], ang: tuple[float, float], stamp: int, frame: str
+) -> None:
+    data = cdr.AccelCodec(frame).encode(lin[0], lin[1], 0.0, stamp, ang[0], ang[1])
+    msg = deserialize_message(data, AccelStamped)
+    assert (msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) == (*ang, 0.0)
+    assert cdr.decode_accel(data) == (stamp, *lin, *ang)
+    assert cdr.decode_accel_unchecked(data, frame=frame.encode()) == (stamp, *lin, *ang)
+    if frame != 'other':
+        with pytest.raises(FrameError):
+            cdr.decode_accel_unchecked(data, frame=b'other')
+
+
+@given(x=finite, y=finite, stamp=stamps, frame=frames, little=st.booleans())
+def test_imu_linear_acceleration_from_a_second_serializer(
+    x: float, y: float, stamp: int, frame: str, little: bool
+) -> None:
+    # rosbags writes the sensor_msgs/Imu; the orientation etc. are filled with other numbers
+    # so that an offset error would show.
+    sec, nanosec = divmod(stamp, 10**9)
+    header = TS.types['std_msgs/msg/Header'](
+        stamp=TS.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=frame
+    )
+    v3 = TS.types['geometry_msgs/msg/Vector3']
+    imu = TS.types['sensor_msgs/msg/Imu'](
+        header=header,
+        orientation=TS.types['geometry_msgs/msg/Quaternion'](x=0.1, y=0.2, z=0.3, w=0.9),
+        orientation_covariance=np.arange(9, dtype=np.float64),
+        angular_velocity=v3(x=7.0, y=8.0, z=9.0),
+        angular_velocity_covariance=np.arange(9, dtype=np.float64) + 10,
+        linear_acceleration=v3(x=x, y=y, z=-9.81),
+        linear_acceleration_covariance=np.arange(9, dtype=np.float64) + 20,
+    )
+    data = bytes(TS.serialize_cdr(imu, 'sensor_msgs/msg/Imu', little_endian=little))
+    assert cdr.decode_imu_accel_unchecked(data) == (stamp, x, y)
+    assert cdr.decode_imu_accel_unchecked(data, frame=frame.encode()) == (stamp, x, y)
+    with pytest.raises(MessageTypeError):
+        cdr.decode_imu_accel_unchecked(data[:100])

@@ -15,12 +15,11 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from fsm_analysis.engine import simulate, vibration_disturbance
+from fsm_analysis.engine import base_motion, simulate
 from fsm_analysis.scenario import load_scenario
 from fsm_bringup.paramfile import node_params, to_ros_yaml
 from fsm_msgs_py.convert import msg_to_state, time_to_ns, vector3_to_array
 from fsm_runtime import qos_profiles
-from fsm_vibration import Coupling
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent
@@ -92,26 +91,34 @@ def _wait_until_quiet(listener, names: tuple[str, ...], quiet_s: float = 0.5) ->
         time.sleep(0.05)
 
 
-def _engine(mode: str, n: int, schedule=()):
+def _engine(mode: str, n: int, schedule=(), feedforward: str = 'none', hold: str = 'zero'):
     sc = load_scenario('paper-vibration')
-    dist = vibration_disturbance(
-        sc.vibration, Coupling(gain=sc.plant.coupling), dt=sc.dt, n_steps=n, seeds=(0,)
-    )
+    ctl = sc.controller.with_updates({'mode': mode, 'feedforward.mode': feedforward})
     return simulate(
-        controller=replace(sc.controller, mode=mode),
-        plant=sc.plant,
+        controller=ctl,
+        plant=replace(sc.plant, disturbance_hold=hold),
         n_steps=n,
         seeds=(0,),
-        disturbance=dist,
+        base=base_motion(sc.vibration, dt=sc.dt, n_steps=n, seeds=(0,)),
         schedule=schedule,
     )
 
 
-@pytest.mark.parametrize('mode', ['pid', 'arc'])
-def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, mode: str) -> None:
+@pytest.mark.parametrize(
+    ('mode', 'feedforward', 'hold'),
+    [('pid', 'none', 'zero'), ('arc', 'none', 'zero'), ('arc', 'adaptive', 'linear')],
+    ids=['pid', 'arc', 'arc+adaptive-feedforward'],
+)
+def test_lockstep_graph_equals_offline_engine(
+    tmp_path: Path, procs, listener, mode: str, feedforward: str, hold: str
+) -> None:
     listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
     listener.subscribe('/fsm/command', Vector3Stamped, LISTEN)
-    nodes = _start(procs, _graph_params(tmp_path, mode), listener)
+    extra = {
+        'controller': {'feedforward.mode': feedforward},
+        'plant_sim': {'disturbance_hold': hold},
+    }
+    nodes = _start(procs, _graph_params(tmp_path, mode, extra), listener)
     listener.wait_for(
         lambda: nodes['plant_sim'].poll() is not None, 120, 'the plant to finish its duration'
     )
@@ -123,7 +130,10 @@ def test_lockstep_graph_equals_offline_engine(tmp_path: Path, procs, listener, m
     uniq = dict(zip(stamps, meas, strict=True))
     assert sorted(uniq) == [round(k * 1e9 / 5000) for k in range(N + 1)]
     y_graph = np.array([vector3_to_array(uniq[s])[1] for s in sorted(uniq)])[:N]
-    trace = _engine(mode, N)
+    trace = _engine(mode, N, feedforward=feedforward, hold=hold)
+    if feedforward != 'none':
+        # the feedforward really acted (not a run that only matched because it was off)
+        assert np.sqrt(np.mean(trace.feedforward[N // 2 :] ** 2)) > 1e-3
     y_engine = trace.measured[:, 0, :]
     assert np.max(np.abs(y_graph - y_engine)) <= 1e-9
     # commands by stamp too: a re-sent sample is answered again with the same command

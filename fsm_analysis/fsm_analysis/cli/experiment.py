@@ -2,6 +2,7 @@
 
 fsm-experiment paper [--seeds N] [--duration S] [--out DIR] [--json PATH]
 fsm-experiment run SCENARIO [SCENARIO ...] [--modes pid,dob,arc] ...
+fsm-experiment run feedforward [--cases ...] [--feedforward none,fixed,adaptive] ...
 fsm-experiment list
 fsm-experiment calibrate      # recompute the two calibrated knobs of paper-vibration
 fsm-experiment design         # recompute the gains from the design rules
@@ -180,6 +181,88 @@ def _run(args: argparse.Namespace, names: Sequence[str], tag: str, title: str) -
     return 0
 
 
+def _feedforward(args: argparse.Namespace) -> int:
+    """`run feedforward`: every feedback mode without and with feedforward, beside bounds."""
+    from fsm_analysis import ff_study
+
+    cases = ff_study.study_cases(
+        [c.strip() for c in args.cases.split(',') if c.strip()] if args.cases else None
+    )
+    modes = [m.strip() for m in args.modes.split(',') if m.strip()]
+    ffs = [f.strip() for f in args.feedforward.split(',') if f.strip()]
+    designs = [d.strip() for d in args.designs.split(',') if d.strip()]
+    seeds = list(range(args.seeds)) if args.seeds else [0, 1, 2]
+    duration = args.duration or 10.0
+    settle = min(ff_study.STUDY_SETTLE_S, 0.3 * duration)
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f'  [{time.perf_counter() - t0:6.1f} s] {msg}', file=sys.stderr, flush=True)
+
+    print(
+        f'Running the feedforward study: {len(cases)} cases x {", ".join(modes)} x '
+        f'{", ".join(ffs)}, {len(seeds)} seeds, {duration:g} s',
+        file=sys.stderr,
+    )
+    study = ff_study.run_study(
+        cases,
+        modes=modes,
+        feedforwards=ffs,
+        designs=designs,
+        seeds=seeds,
+        duration_s=duration,
+        settle_s=settle,
+        jobs=args.jobs,
+        progress=progress,
+    )
+    text = ff_study.report(study)
+    print(text)
+    out = _out_dir(args.out, 'feedforward')
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'feedforward.txt').write_text(text + '\n')
+    files = {'report': str(out / 'feedforward.txt')}
+    if not args.no_plots:
+        from fsm_analysis import plots as pl
+
+        for case in study.cases:
+            panels: dict[str, dict[str, Any]] = {}
+            for r in study.results:
+                if r.scenario == case.name:
+                    panels.setdefault(r.mode, {})[r.feedforward] = r.spectrum
+            if panels:
+                name = f'asd_{case.name}'.replace('%', 'pct').replace('+', 'plus')
+                files[name] = str(
+                    pl.feedforward_asd_figure(
+                        panels,
+                        out / f'{name}.png',
+                        title=f'{case.name}: error ASD without and with feedforward',
+                    )
+                )
+    print(f'\nReport and figures: {out}/  (total {time.perf_counter() - t0:.1f} s)')
+    if args.json:
+        doc = {
+            'results': ff_study.results_json(study),
+            'seeds': list(study.seeds),
+            'duration_s': study.duration_s,
+            'settle_s': study.settle_s,
+            'bound_taps': ff_study.BOUND_TAPS,
+            'cases': [
+                {
+                    'name': c.name,
+                    'description': c.scenario.description,
+                    'note': c.note,
+                    'coherence': c.coherence,
+                }
+                for c in study.cases
+            ],
+            'files': files,
+            'wall_time_s': time.perf_counter() - t0,
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + '\n')
+    return 0
+
+
 def _calibrate() -> int:
     from fsm_analysis.prediction import calibrate
 
@@ -273,8 +356,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     common(sub.add_parser('paper', help='static and vibration for pid, dob, arc (Tables 2 and 3)'))
     run = sub.add_parser('run', help='any scenarios (names or files)')
-    run.add_argument('scenarios', nargs='+')
+    run.add_argument('scenarios', nargs='+', help="scenario names or files, or 'feedforward'")
     common(run)
+    run.add_argument(
+        '--cases', default=None, help='feedforward study: comma-separated cases (default all)'
+    )
+    run.add_argument(
+        '--feedforward',
+        default='none,fixed,adaptive',
+        help='feedforward study: comma-separated feedforward modes',
+    )
+    run.add_argument(
+        '--designs',
+        default='model,identified',
+        help='feedforward study: model (nominal, known latencies), identified (fsm-sysid)',
+    )
     sub.add_parser('list', help='bundled scenarios')
     sub.add_parser('calibrate', help='recompute the calibrated noise and coupling')
     sub.add_parser('design', help='recompute the gains from the design rules')
@@ -296,6 +392,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 'paper',
                 'FSM anti-disturbance: PID vs PID+DOB vs PID+ARC (paper replication)',
             )
+        if args.command == 'run' and args.scenarios == ['feedforward']:
+            return _feedforward(args)
         if args.command == 'run':
             return _run(args, args.scenarios, 'run', f'Experiment: {", ".join(args.scenarios)}')
         if args.command == 'list':

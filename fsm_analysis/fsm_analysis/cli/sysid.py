@@ -43,6 +43,14 @@ def _parser() -> Parser:
     )
     p.add_argument('bag', nargs='?', metavar='BAG', help='bag recorded in mode excite')
     p.add_argument('--namespace', default='fsm', help='namespace of the topics (default fsm)')
+    p.add_argument(
+        '--disturbance',
+        action='store_true',
+        help=(
+            'identify the disturbance path (accelerometer -> disturbance) from a bag of a '
+            'vibration run instead of the mirror; writes the fixed feedforward parameters'
+        ),
+    )
     g = p.add_argument_group('identification')
     g.add_argument('--order', type=int, default=2, help='denominator order (default 2)')
     g.add_argument('--zeros', type=int, default=0, help='numerator order (default 0)')
@@ -54,7 +62,9 @@ def _parser() -> Parser:
         help="known total latency in samples (default: 2, or the simulated plant's)",
     )
     g.add_argument('--nperseg', type=int, default=None, help='Welch segment length')
-    g.add_argument('--min-coherence', type=float, default=0.5, help='default 0.5')
+    g.add_argument(
+        '--min-coherence', type=float, default=None, help='default 0.5 (0.8 with --disturbance)'
+    )
     g.add_argument('--band', type=float, nargs=2, metavar=('LO', 'HI'), help='fit band [Hz]')
     g.add_argument('--skip', type=float, default=0.2, help='start left out [s] (default 0.2)')
     g.add_argument('--no-refine', action='store_true', help='skip the time-domain refinement')
@@ -106,7 +116,7 @@ def _options(args: argparse.Namespace) -> Any:
         fit_delay=args.delay,
         latency_samples=args.latency_samples,
         nperseg=args.nperseg,
-        min_coherence=args.min_coherence,
+        min_coherence=0.5 if args.min_coherence is None else args.min_coherence,
         f_min=args.band[0] if args.band else None,
         f_max=args.band[1] if args.band else None,
         skip_s=args.skip,
@@ -288,7 +298,67 @@ def _out_dir(arg: Path | None) -> Path:
     return Path('runs') / f'{stamp}-sysid'
 
 
+def _disturbance(args: argparse.Namespace) -> int:
+    """`--disturbance BAG`: the path from the accelerometer to the disturbance."""
+    if not args.bag or args.simulate:
+        raise UsageError('--disturbance needs a BAG of a vibration run (not --simulate)')
+    from fsm_analysis.scenario import load_scenario
+    from fsm_analysis.sysid.path_fit import (
+        identify_disturbance_path,
+        read_disturbance_bag,
+        write_params,
+    )
+
+    record = read_disturbance_bag(args.bag, namespace=args.namespace)
+    loop = load_scenario(args.scenario).controller.loop
+    if abs(loop.dt - record.dt) > 1e-9 * loop.dt:
+        import dataclasses
+
+        loop = dataclasses.replace(loop, dt=record.dt)
+    fit = identify_disturbance_path(
+        accel=record.accel,
+        measured=record.measured,
+        command=record.command,
+        loop=loop,
+        latency_samples=args.latency_samples if args.latency_samples is not None else 2,
+        skip_s=args.skip,
+        min_coherence=0.8 if args.min_coherence is None else args.min_coherence,
+        band_hz=tuple(args.band) if args.band else None,
+        nperseg=args.nperseg,
+        source=record.source,
+    )
+    out = _out_dir(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = write_params(
+        fit, out / 'feedforward.yaml', node=f'/{args.namespace.strip("/")}/controller'
+    )
+    summary = fit.summary() | {'notes': list(record.notes), 'params_file': str(params)}
+    text = json.dumps(summary, indent=2)
+    (out / 'disturbance.json').write_text(text + '\n')
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + '\n')
+    print(
+        f'disturbance path from {record.source}: {fit.samples} samples at {1 / fit.dt:g} Hz, '
+        f'fit band {fit.band_hz[0]:.1f}-{fit.band_hz[1]:.1f} Hz'
+    )
+    for name, a in zip(('tip <- x', 'tilt <- y'), fit.axes, strict=True):
+        path = (
+            f'mode {a.path_hz:.1f} Hz, zeta {a.path_zeta:.2f}' if a.path_hz > 0 else 'a pure gain'
+        )
+        print(
+            f'  {name}: gain {a.gain:.5g} V/(m/s^2), {path}, lead {a.delay_samples:.2f} samples, '
+            f'coherence {a.coherence:.3f}, misfit {a.misfit:.2e} (gain only {a.gain_only_misfit:.2e})'
+        )
+    for note in record.notes:
+        print(f'  note: {note}')
+    print(f'parameters: {params}  (fsm-launch --params {params}, or fsm-ctl set)')
+    return EXIT_OK
+
+
 def _run(args: argparse.Namespace) -> int:
+    if args.disturbance:
+        return _disturbance(args)
     if args.simulate and args.bag:
         raise UsageError('give either BAG or --simulate, not both')
     if not args.simulate and not args.bag:

@@ -170,7 +170,8 @@ class ArcLaw(ControlLaw):
         # Inside the limit u == u_unsat and nothing changes (the paper's law exactly).
         if self._aw_z:
             t1 = self._t1
-            np.subtract(u, self._u_unsat, out=t1)
+            # the shortfall of the whole command (a feedforward's share cancels out of it)
+            np.subtract(self._u, self._u_unsat, out=t1)
             t1 *= self._cmu
             self._z -= t1
 
