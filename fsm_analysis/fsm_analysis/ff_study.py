@@ -311,7 +311,9 @@ def _run_case(
     args: tuple[StudyCase, str, tuple[int, ...], float, float, tuple[Variant, ...]],
 ) -> list[StudyResult]:
     case, mode, seeds, duration_s, settle_s, variants = args
-    sc = case.scenario.with_(duration_s=duration_s)
+    sc = case.scenario.with_(
+        duration_s=duration_s, settle_s=min(case.scenario.settle_s, settle_s, 0.5 * duration_s)
+    )
     n, dt = sc.n_steps, sc.dt
     start = round(settle_s / dt)
     lanes = len(seeds)

@@ -13,13 +13,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fsm_analysis.metrics import Spectrum
+from fsm_analysis.report import label
 
 COLORS = {'pid': '#1f77b4', 'dob': '#d62728', 'arc': '#2ca02c'}
-LABELS = {'pid': 'PID', 'dob': 'PID+DOB', 'arc': 'PID+ARC'}
 
 
 def _label(mode: str) -> str:
-    return LABELS.get(mode, mode)
+    return label(mode)
 
 
 def time_figure(

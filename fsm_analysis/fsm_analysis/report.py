@@ -19,6 +19,13 @@ TITLES = {'static': 'Table 2: static conditions', 'vibration': 'Table 3: vibrati
 LABELS = {'pid': 'PID', 'dob': 'PID+DOB', 'arc': 'PID+ARC'}
 
 
+def label(mode: str) -> str:
+    """The table label of a mode, or of <mode>+<feedforward> (e.g. 'PID+ARC, FF adaptive')."""
+    law, _, ff = mode.partition('+')
+    base = LABELS.get(law, law)
+    return f'{base}, FF {ff}' if ff else base
+
+
 def ratios(tables: Tables) -> dict[str, dict[str, float]]:
     """RMS ratios PID/ARC, DOB/ARC, PID/DOB per condition (where the modes exist)."""
     out: dict[str, dict[str, float]] = {}
@@ -59,7 +66,7 @@ def text_tables(tables: Tables) -> str:
             for m in paper.METRICS:
                 ref = f'{pub[m]:9.3f}' if pub else f'{"-":>9s}'
                 cells += f'  {_fmt(row[m])} | {ref}'
-            lines.append(f'  {LABELS.get(mode, mode):8s}{cells}')
+            lines.append(f'  {label(mode):8s}{cells}')
         r = ratios({cond: tables[cond]})[cond]
         pr = ratios({cond: _reference(cond)})[cond]
         if r:
@@ -86,7 +93,7 @@ def markdown_tables(tables: Tables) -> str:
         for mode, row in tables[cond].items():
             pub = _reference(cond).get(mode, {})
             cells = ' | '.join(f'{row[m]:.3f} | {pub.get(m, math.nan):.3f}' for m in paper.METRICS)
-            out.append(f'| {LABELS.get(mode, mode)} | {cells} |')
+            out.append(f'| {label(mode)} | {cells} |')
         r = ratios({cond: tables[cond]})[cond]
         pr = ratios({cond: _reference(cond)})[cond]
         if r:

@@ -39,6 +39,8 @@ from fsm_bringup.paramfile import node_params, to_ros_yaml
 
 MODES = ('pid', 'dob', 'arc')
 CONDITIONS = ('static', 'vibration')
+#: The last segment: ARC with the adaptive accelerometer feedforward, from zero weights.
+FEEDFORWARD = 'arc+adaptive'
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,15 +49,27 @@ class Plan:
 
     segment_s: float
     settle_s: float
+    #: The feedforward segment is longer: the adaptive filter learns from zero weights.
+    feedforward_s: float
 
     @property
     def segments(self) -> list[tuple[str, str]]:
-        """(condition, mode) in run order."""
-        return [(c, m) for c in CONDITIONS for m in MODES]
+        """(condition, label) in run order: label = mode, or <mode>+<feedforward>."""
+        return [(c, m) for c in CONDITIONS for m in MODES] + [('vibration', FEEDFORWARD)]
+
+    @property
+    def lengths_s(self) -> list[float]:
+        """Simulated length of each segment."""
+        return [self.feedforward_s if '+' in m else self.segment_s for _, m in self.segments]
+
+    @property
+    def total_s(self) -> float:
+        """Simulated length of the run."""
+        return sum(self.lengths_s)
 
 
-FULL = Plan(segment_s=3.0, settle_s=0.5)
-QUICK = Plan(segment_s=0.5, settle_s=0.15)
+FULL = Plan(segment_s=3.0, settle_s=0.5, feedforward_s=4.0)
+QUICK = Plan(segment_s=0.5, settle_s=0.15, feedforward_s=1.5)
 
 
 class Conductor:
@@ -157,6 +171,8 @@ def run_graph(
     per_node['vibration']['wait_for_subscribers'] = 2  # the plant and the recorder
     per_node['vibration']['enabled'] = False
     per_node['controller']['state_every'] = 1
+    # the feedforward segment has the reading of every sample from its first one
+    per_node['controller']['subscribe_accelerometer'] = True
     per_node['analysis']['output'] = str(out / 'bag')
     # The recorder can be behind when the run ends: it takes the backlog for as long as it
     # makes progress (fsm_bringup.launch.Graph.stop), and the loop nodes wait for its
@@ -181,7 +197,6 @@ def run_graph(
     conductor = None
     events: list[dict[str, Any]] = []
     result: dict[str, Any] = {'rate_hz': rate, 'samples': 0, 'events': events}
-    seg_n = round(plan.segment_s * rate)
     try:
         for name in ('analysis', 'vibration', 'controller', 'plant_sim'):
             graph.start(name, sim_time=name == 'analysis')
@@ -211,14 +226,18 @@ def run_graph(
         next_line = 0.0
         for i, (condition, mode) in enumerate(plan.segments):
             if i > 0:
-                prev_cond = plan.segments[i - 1][0]
+                prev_cond, prev = plan.segments[i - 1]
                 if condition != prev_cond:
                     conductor.set_param(conductor.vibration, 'enabled', condition == 'vibration')
-                conductor.set_param(conductor.controller, 'mode', mode)
+                law, _, ff = mode.partition('+')
+                if law != prev.partition('+')[0]:
+                    conductor.set_param(conductor.controller, 'mode', law)
+                if ff != prev.partition('+')[2]:
+                    conductor.set_param(conductor.controller, 'feedforward.mode', ff or 'none')
             events.append(
                 {'condition': condition, 'mode': mode, 'requested_at_sample': conductor.current()}
             )
-            end = (i + 1) * seg_n
+            end = round(sum(plan.lengths_s[: i + 1]) * rate)
             while conductor.current() < end:
                 if interrupted['flag']:
                     msg = 'interrupted'
@@ -231,7 +250,7 @@ def run_graph(
                 wall = time.monotonic() - t_start
                 line = (
                     f'  {condition:9s} {mode.upper():4s} sim {k / rate:6.2f} s / '
-                    f'{len(plan.segments) * plan.segment_s:.1f} s   {k / max(wall, 1e-9):6.0f} samples/s'
+                    f'{plan.total_s:.1f} s   {k / max(wall, 1e-9):6.0f} samples/s'
                 )
                 if tty:
                     print(f'\r{line} ', end='', file=stream, flush=True)
@@ -305,7 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     print(
-        f'fsm-demo: {len(plan.segments)} segments of {plan.segment_s:g} s simulated '
+        f'fsm-demo: {len(plan.segments)} segments, {plan.total_s:g} s simulated '
         f'({", ".join(f"{c}/{m}" for c, m in plan.segments)}) -> {out}',
         flush=True,
     )

@@ -16,7 +16,6 @@ Two comparisons with the offline engine, because they answer different questions
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,7 @@ import numpy as np
 
 from fsm_analysis import paper
 from fsm_analysis.bag_analysis import BagAnalysis, analyze_bag, result_document, write_outputs
-from fsm_analysis.engine import simulate
+from fsm_analysis.engine import BaseMotion, simulate
 from fsm_analysis.errors import AnalysisError
 from fsm_analysis.metrics import mean_metrics
 from fsm_analysis.report import markdown_tables, ratios, text_tables
@@ -67,6 +66,12 @@ def _schedule(
     return switches, first, a
 
 
+def _updates(label: str) -> dict[str, Any]:
+    """The controller parameters of a state label: <mode> or <mode>+<feedforward>."""
+    law, _, ff = label.partition('+')
+    return {'mode': law, 'feedforward.mode': ff or 'none'}
+
+
 def replica(result: BagAnalysis, bag_path: Path) -> dict[str, Any]:
     """Re-run the recorded schedule offline; compare series and tables."""
     sc = load_scenario('paper-vibration')
@@ -78,14 +83,14 @@ def replica(result: BagAnalysis, bag_path: Path) -> dict[str, Any]:
         return {'ok': False, 'reason': 'the recorded samples do not start at 0 or have gaps'}
     switches, first, a = _schedule(bag_path, stamps, rate)
     n = len(stamps)
-    dist = (np.asarray(sc.plant.coupling) * a)[:, None, :]
+    # the base motion, so that the plant's accelerometer reads what the graph's read
     trace = simulate(
-        controller=replace(sc.controller, mode=first),
+        controller=sc.controller.with_updates(_updates(first)),
         plant=sc.plant,
         n_steps=n,
         seeds=(int(sc.seeds[0]),),
-        disturbance=dist,
-        schedule=switches,
+        base=BaseMotion(linear=a[:, None, :]),
+        schedule=[(k, _updates(label)) for k, label in switches],
     )
     err = trace.error[:, 0, :]
     series_diff = float(np.max(np.abs(err - result.error)))

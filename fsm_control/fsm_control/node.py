@@ -126,7 +126,7 @@ class ControllerNode(Node):
         self.malformed_accels = 0
         self.missing_accels = 0
         self.accel_ok = True
-        if self.config.feedforward.mode != 'none':
+        if self.config.feedforward.mode != 'none' or bool(values['subscribe_accelerometer']):
             self._subscribe_accelerometer()
 
         self.reference = np.zeros(2)
@@ -314,6 +314,12 @@ class ControllerNode(Node):
             self._on_measured(parked[0], give_up=True)
 
     def _on_measured(self, data: bytes, give_up: bool = False) -> None:
+        parked = self.parked
+        if parked is not None and not give_up:
+            # a newer measurement: the parked one stops waiting for its reading (in order)
+            self.parked = None
+            self.missing_accels += 1
+            self._on_measured(parked[0], give_up=True)
         t0 = time.perf_counter()
         try:
             # NaN/Inf pass here on purpose: the law holds its last good command and counts them
@@ -332,6 +338,8 @@ class ControllerNode(Node):
             self.pub_cmd.publish(self.last_msg)
             return
         reading: tuple[float, float] | None = None
+        if not self.tripped:
+            self._apply_pending()  # before the reading: a feedforward switched on uses it
         if not give_up and not self.tripped:
             wait, reading = self._reading_for(stamp)
             if wait:
@@ -386,7 +394,7 @@ class ControllerNode(Node):
             self.pub_state.publish(
                 self.state_codec.encode(
                     stamp,
-                    law.mode,
+                    self.state_label(law.mode),
                     law.mode_id,
                     (float(err[0]), float(err[1])),
                     (float(vel[0]), float(vel[1])),
@@ -395,6 +403,12 @@ class ControllerNode(Node):
             )
         self.compute.add(time.perf_counter() - t0)
         self.period.tick(t0)
+
+    def state_label(self, mode: str) -> str:
+        """The mode entry of controller/state: the mode, or <mode>+<feedforward> while a
+        feedforward is configured (a recording then tells its samples apart)."""
+        ff = self.config.feedforward.mode
+        return mode if ff == 'none' else f'{mode}+{ff}'
 
     def _watchdog(self) -> None:
         if self.tripped or time.monotonic() - self.last_valid.min() <= self.watchdog_timeout:

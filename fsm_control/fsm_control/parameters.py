@@ -61,6 +61,16 @@ NODE_SPECS: Final = (
         read_only=True,
     ),
     ParamSpec(
+        name='subscribe_accelerometer',
+        default=False,
+        description=(
+            'Subscribe the accelerometer from the start, not only once a feedforward is on: a '
+            'feedforward switched on at run time in lock-step then has the reading of every '
+            'sample from its first one (the plant publishes readings only to listeners)'
+        ),
+        read_only=True,
+    ),
+    ParamSpec(
         name='accelerometer_sync',
         default='auto',
         description=(

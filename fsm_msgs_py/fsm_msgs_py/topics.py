@@ -68,7 +68,8 @@ CONTROLLER_STATE: Final = TopicSpec(
     type='sensor_msgs/msg/JointState',
     unit='rad, rad/s, V',
     description=(
-        'Controller state, one JointState per sample: name = [tip, tilt, mode/<mode>], '
+        'Controller state, one JointState per sample: name = [tip, tilt, mode/<label>] '
+        '(label: the mode, or <mode>+<feedforward> while a feedforward is on, e.g. arc+adaptive), '
         'position = [error tip, error tilt, mode id] (rad), '
         'velocity = [velocity estimate tip, tilt, 0] (rad/s), '
         'effort = [disturbance estimate tip, tilt (V, input-equivalent), 0]'

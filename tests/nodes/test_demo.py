@@ -55,7 +55,18 @@ def test_quick_demo_runs_the_paper_experiment_through_the_graph(
             assert 0 < row['mean'] < row['rms'] < row['max']
     # the ROS graph reproduced the offline engine on the same schedule
     assert doc['replica']['max_error_difference_rad'] <= 1e-9
-    assert [s['mode'] for s in doc['replica']['switches']] == ['dob', 'arc', 'pid', 'dob', 'arc']
+    assert [s['mode'] for s in doc['replica']['switches']] == [
+        'dob',
+        'arc',
+        'pid',
+        'dob',
+        'arc',
+        'arc+adaptive',
+    ]
+    # the feedforward segment: ARC with the adaptive filter from zero weights, far below ARC
+    ff = doc['tables']['vibration']['arc+adaptive']
+    assert ff['rms'] < doc['tables']['vibration']['arc']['rms'] / 5
+    assert ff['rms'] > doc['tables']['static']['arc']['rms']  # never below the static floor
     # vibration raises the error well above the sensor noise in every mode
     for mode in ('pid', 'dob', 'arc'):
         assert doc['tables']['vibration'][mode]['rms'] > 10 * doc['tables']['static'][mode]['rms']
