@@ -100,7 +100,9 @@ def feedforward_asd_figure(
     for ax, (mode, spectra) in zip(axes[0], panels.items(), strict=True):
         for ff, sp in spectra.items():
             m = sp.f_hz >= f_min
-            color, style = FF_STYLES.get(ff, ('#000000', ':'))
+            color, style = FF_STYLES.get(ff.split(' ')[0], ('#000000', ':'))
+            if 'identified' in ff:
+                style = ':'
             ax.loglog(sp.f_hz[m], sp.asd[m] * 1e6, lw=0.9, color=color, ls=style, label=ff)
         ax.set_title(f'{_label(mode)}')
         ax.set_xlabel('frequency [Hz]')

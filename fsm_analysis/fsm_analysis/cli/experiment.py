@@ -228,7 +228,8 @@ def _feedforward(args: argparse.Namespace) -> int:
             panels: dict[str, dict[str, Any]] = {}
             for r in study.results:
                 if r.scenario == case.name:
-                    panels.setdefault(r.mode, {})[r.feedforward] = r.spectrum
+                    key = r.feedforward if not r.design else f'{r.feedforward} ({r.design})'
+                    panels.setdefault(r.mode, {})[key] = r.spectrum
             if panels:
                 name = f'asd_{case.name}'.replace('%', 'pct').replace('+', 'plus')
                 files[name] = str(
