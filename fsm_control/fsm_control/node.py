@@ -181,6 +181,8 @@ class ControllerNode(Node):
             self.destroy_timer(self._wd_timer)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = max(self.watchdog_timeout / 5.0, 1e-3)
+        self._wd_period = period
+        self._wd_tick = time.monotonic()
         self._wd_timer = self.create_timer(period, self._watchdog, clock=steady)
 
     # -- parameters ---------------------------------------------------------------------------
@@ -335,6 +337,12 @@ class ControllerNode(Node):
         y = np.array((x, y_))
         if stamp == self.last_stamp and self.last_msg is not None:
             self.repeats += 1  # re-sent sample: answer again, do not step twice
+            # ... and a live plant: one paused for a slow reader re-sends while it waits
+            now = time.monotonic()
+            if abs(x) <= MEASUREMENT_LIMIT:
+                self.last_valid[0] = now
+            if abs(y_) <= MEASUREMENT_LIMIT:
+                self.last_valid[1] = now
             self.pub_cmd.publish(self.last_msg)
             return
         reading: tuple[float, float] | None = None
@@ -411,7 +419,13 @@ class ControllerNode(Node):
         return mode if ff == 'none' else f'{mode}+{ff}'
 
     def _watchdog(self) -> None:
-        if self.tripped or time.monotonic() - self.last_valid.min() <= self.watchdog_timeout:
+        now = time.monotonic()
+        last_tick, self._wd_tick = self._wd_tick, now
+        if self.tripped or now - self.last_valid.min() <= self.watchdog_timeout:
+            return
+        if now - last_tick > 2.0 * self._wd_period:
+            # This timer itself ran late: the process was starved, and measurements may be
+            # waiting behind it in the executor. Judge on the next, punctual tick.
             return
         if self.samples == 0 and self.last_stamp is None:
             return  # nothing to guard yet: the plant has not started

@@ -141,7 +141,9 @@ class PlantNode(Node):
             self.create_timer(min(0.1, self.resend_timeout / 2), self._resend, clock=steady)
         # Lock-step: the readers' pace is the loop's (fsm_runtime.lossless.Pacer).
         self.pacer = (
-            lossless.Pacer(self, [self.pub_meas, self.pub_clock]) if self.lockstep else None
+            lossless.Pacer(self, [self.pub_meas, self.pub_clock], keepalive=self._keepalive)
+            if self.lockstep
+            else None
         )
         self.current_stamp = 0
         self.diag = Diagnostics(

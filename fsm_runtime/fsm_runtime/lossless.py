@@ -58,6 +58,11 @@ PACE_WARN_S: Final = 2.0
 #: ... and after this long given up on, counted: a dead reader that discovery has not dropped
 #: yet must not hold the loop for ever.
 PACE_GIVE_UP_S: Final = 30.0
+#: While a pace wait lasts, the writer re-sends its current sample this often [s]: well inside
+#: the controller's watchdog (0.2 s by default), which counts a re-sent valid sample as a live
+#: plant, so a loop paused for a slow reader is not taken for a dead one (a trip resets the law
+#: and a lock-step run would no longer equal the offline engine).
+PACE_KEEPALIVE_S: Final = 0.05
 
 
 class Settle:
@@ -164,7 +169,7 @@ class Pacer:
         every: int = PACE_EVERY,
         give_up_s: float = PACE_GIVE_UP_S,
         keepalive: Callable[[], None] | None = None,
-        keepalive_s: float = 0.5,
+        keepalive_s: float = PACE_KEEPALIVE_S,
     ) -> None:
         self.node = node
         self.publishers = list(publishers)
@@ -191,8 +196,9 @@ class Pacer:
         t0 = time.monotonic()
         alive_at = t0 + self.keepalive_s
         warned = False
+        chunk = Duration(nanoseconds=round(min(0.25, self.keepalive_s) * 1e9))
         for pub in self.publishers:
-            while not pub.wait_for_all_acked(Duration(nanoseconds=250_000_000)):
+            while not pub.wait_for_all_acked(chunk):
                 now = time.monotonic()
                 waited = now - t0
                 if self.keepalive is not None and now >= alive_at:

@@ -77,8 +77,9 @@ def test_a_killed_recorder_fails_the_launch_and_the_bag_says_it_was_cut(procs, t
 
 def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tmp_path) -> None:
     """The recorder is stopped (SIGSTOP) for 4 s: the plant waits for it (pacing) instead of
-    letting its writer history wrap; stopped right after it resumes, the launcher lets it take
-    its backlog, and the bag is complete from sample 0 to the end."""
+    letting its writer history wrap, without tripping the controller's watchdog; stopped right
+    after it resumes, the launcher lets it take its backlog, and the bag is complete from
+    sample 0 to the end."""
     bag, logs = tmp_path / 'bag', tmp_path / 'logs'
     run = procs.start(
         [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
@@ -95,6 +96,10 @@ def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tm
     assert 'killed' not in out, out
     plant = (logs / 'plant_sim.log').read_text()
     assert 'waiting for a slow reader' in plant, plant[-2000:]
+    # The paused plant re-sent its sample while it waited: the controller saw a live plant,
+    # not a dead one (a trip would reset the law in the middle of a deterministic run).
+    controller = (logs / 'controller.log').read_text()
+    assert 'no valid measurement' not in controller, controller[-2000:]
     with open_bag(bag) as b:
         stamps = np.unique(read_vector3(b, '/fsm/measured').stamp_ns)
         commands = set(read_vector3(b, '/fsm/command').stamp_ns.tolist())
