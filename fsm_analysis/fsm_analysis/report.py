@@ -57,16 +57,18 @@ def _fmt(v: float) -> str:
 def text_tables(tables: Tables) -> str:
     """Side-by-side tables for the terminal (model | paper, urad)."""
     lines = []
+    # one label column for every table: a feedforward row's label is longer than the paper's
+    width = max([8, *(len(label(mode)) for rows in tables.values() for mode in rows)])
     for cond in _order(tables):
         lines.append(f'{TITLES.get(cond, cond)} (urad; model | paper)')
-        lines.append(f'  {"":8s}' + ''.join(f'{m.upper():>22s}' for m in paper.METRICS))
+        lines.append(f'  {"":{width}s}' + ''.join(f'{m.upper():>22s}' for m in paper.METRICS))
         for mode, row in tables[cond].items():
             pub = _reference(cond).get(mode)
             cells = ''
             for m in paper.METRICS:
                 ref = f'{pub[m]:9.3f}' if pub else f'{"-":>9s}'
                 cells += f'  {_fmt(row[m])} | {ref}'
-            lines.append(f'  {label(mode):8s}{cells}')
+            lines.append(f'  {label(mode):{width}s}{cells}')
         r = ratios({cond: tables[cond]})[cond]
         pr = ratios({cond: _reference(cond)})[cond]
         if r:
