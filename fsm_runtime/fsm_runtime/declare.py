@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 from fsm_msgs_py.paramspec import ParamSpec, check_value
 from fsm_runtime.realtime import SPECS as REALTIME_SPECS
 
-__all__ = ['Validator', 'declare', 'descriptor', 'from_ros', 'on_set_parameters']
+__all__ = ['Validator', 'declare', 'descriptor', 'from_ros', 'on_set_parameters', 'widen']
 
 #: Parameters fsm_runtime declares on every node: no node's validator sees them.
 _RUNTIME_OWNED = frozenset(s.name for s in REALTIME_SPECS)
@@ -64,6 +64,65 @@ _ARRAY = {
 }
 
 
+#: An integer where a double is declared: what users write (`pid.p: 100`), taken as that
+#: double. rclpy itself refuses it (InvalidParameterTypeException at start-up, "Wrong
+#: parameter type" on set); strings and the other types are still refused.
+def _floats(values: Iterable[int]) -> list[float]:
+    return [float(v) for v in values]
+
+
+_WIDEN: dict[Parameter.Type, tuple[Parameter.Type, Callable[[Any], Any]]] = {
+    Parameter.Type.INTEGER: (Parameter.Type.DOUBLE, float),
+    Parameter.Type.INTEGER_ARRAY: (Parameter.Type.DOUBLE_ARRAY, _floats),
+}
+_WIDENED_TO = {
+    ParameterType.PARAMETER_DOUBLE: Parameter.Type.DOUBLE,
+    ParameterType.PARAMETER_DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
+}
+_TYPE_NAMES = {
+    Parameter.Type.BOOL: 'bool',
+    Parameter.Type.INTEGER: 'integer',
+    Parameter.Type.DOUBLE: 'double',
+    Parameter.Type.STRING: 'string',
+    Parameter.Type.BYTE_ARRAY: 'byte array',
+    Parameter.Type.BOOL_ARRAY: 'bool array',
+    Parameter.Type.INTEGER_ARRAY: 'integer array',
+    Parameter.Type.DOUBLE_ARRAY: 'double array',
+    Parameter.Type.STRING_ARRAY: 'string array',
+}
+
+
+def widen(param: Parameter, declared: Parameter.Type) -> Parameter:
+    """`param` as the declared double (array) type when it is an integer (array) value."""
+    to = _WIDEN.get(param.type_)
+    if to is None or to[0] != declared:
+        return param
+    return Parameter(param.name, to[0], to[1](param.value))
+
+
+def _widen_on_set(node: Node) -> None:
+    """Once per node: integers set on double parameters become doubles before rclpy checks."""
+    if getattr(node, '_fsm_widens', False):
+        return
+    node._fsm_widens = True  # type: ignore[attr-defined]  # rclpy concatenates several
+
+    def pre_set(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for p in params:
+            declared = _WIDENED_TO.get(_declared_type(node, p.name))
+            out.append(widen(p, declared) if declared is not None else p)
+        return out
+
+    node.add_pre_set_parameters_callback(pre_set)
+
+
+def _declared_type(node: Node, name: str) -> int:
+    try:
+        return int(node.describe_parameter(name).type)
+    except Exception:  # not declared: rclpy answers that itself
+        return ParameterType.PARAMETER_NOT_SET
+
+
 def declare(
     node: Node, specs: Iterable[ParamSpec], *, checked: Iterable[ParamSpec] = ()
 ) -> dict[str, Any]:
@@ -71,8 +130,13 @@ def declare(
 
     A value of a `checked` spec (the node's own parameters, as in `on_set_parameters`)
     outside its range or choices ends the node (SystemExit with the reason); the others are
-    for the node's core config to validate, with its own reasons.
+    for the node's core config to validate, with its own reasons. An integer given for a
+    double (or an integer array for a double array) is taken as that double, at start-up and
+    on set; any other type mismatch ends the node with one line naming the parameter.
     """
+    _widen_on_set(node)
+    # rclpy keeps the --params-file values here and applies them inside declare_parameter
+    overrides: dict[str, Parameter] = getattr(node, '_parameter_overrides', {})
     check = {s.name for s in checked}
     values: dict[str, Any] = {}
     for spec in specs:
@@ -81,6 +145,18 @@ def declare(
             kind = (
                 Parameter.Type.INTEGER_ARRAY if spec.items == 'int' else Parameter.Type.DOUBLE_ARRAY
             )
+        else:
+            kind = Parameter.Type.from_parameter_value(value)
+        given = overrides.get(spec.name)
+        if given is not None:
+            given = overrides[spec.name] = widen(given, kind)
+            if given.type_ != kind:
+                msg = (
+                    f'invalid parameter {spec.name}: expected {_TYPE_NAMES.get(kind, kind.name)}, '
+                    f'got {_TYPE_NAMES.get(given.type_, given.type_.name)} {given.value!r}'
+                )
+                raise SystemExit(msg)
+        if isinstance(value, list) and not value:
             param = node.declare_parameter(spec.name, kind, descriptor(spec))
         else:
             param = node.declare_parameter(spec.name, value, descriptor(spec))

@@ -173,8 +173,11 @@ def test_rt_runs_the_loop_under_sched_fifo_with_locked_memory(procs, tmp_path) -
         # every thread, the middleware's too
         for tid in os.listdir(f'/proc/{pids[name]}/task'):
             assert os.sched_getscheduler(int(tid)) == os.SCHED_FIFO, (name, tid)
-        log = (logs / f'{name}.log').read_text()
-        assert f'real time: fifo {priority}, memory locked, gc freeze' in log, log
+        # the node logs what it applied once apply() returns, and the log file is written
+        # through the launcher: the line may trail the scheduling change seen above
+        line = f'real time: fifo {priority}, memory locked, gc freeze'
+        log = logs / f'{name}.log'
+        _wait(lambda log=log, line=line: line in log.read_text(), 20, f'{name}: {line}')
     run.send_signal(signal.SIGINT)
     assert run.wait(timeout=60) == 0, procs.output(run)
 

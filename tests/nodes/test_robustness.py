@@ -381,3 +381,87 @@ def test_ctrl_c_during_start_up_is_clean(tmp_path: Path, procs, delay: float) ->
         assert '(1)' not in codes, out
         assert '(2)' not in codes, out
     assert 'Traceback' not in out
+
+
+def _set_raw(listener, node: str, name: str, value: Any) -> Any:
+    """Set one parameter through the node's real SetParameters service with a value of the
+    type rclpy infers from `value` (an int stays an INTEGER, as a YAML tool would send it)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = listener.node.create_client(SetParameters, f'/fsm/{node}/set_parameters')
+    assert client.wait_for_service(timeout_sec=30)
+    future = client.call_async(
+        SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    )
+    deadline = time.monotonic() + 30
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    listener.node.destroy_client(client)
+    assert future.done(), 'no answer from the parameter service'
+    return future.result().results[0]
+
+
+def test_integers_are_taken_for_doubles_at_start_and_on_set(procs, listener, params_file) -> None:
+    """`pid.p: 100` (an integer for a double gain) and `model.num: [455000]` (an integer array
+    for a double array) in a --params-file start the nodes; an integer set through the
+    parameter service is taken as the double; a string for a number is still refused."""
+    params = params_file(
+        {'controller': {'pid.p': 100, 'pid.i': 0}, 'plant_sim': {'model.num': [455000]}}
+    )
+    ctl = procs.start(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='controller',
+    )
+    plant = procs.start(
+        [
+            str(BIN / 'fsm-plant-sim'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params),
+        ],
+        name='plant_sim',
+    )
+    assert _fsm_ctl('get', 'controller', 'pid.p').stdout.strip() == '100.0'
+    got = _fsm_ctl('get', 'plant_sim', 'model.num')
+    assert got.stdout.strip() == '[455000.0]', got.stdout + got.stderr
+    ok = _set_raw(listener, 'controller', 'pid.p', 250)
+    assert ok.successful, ok.reason
+    assert _fsm_ctl('get', 'controller', 'pid.p').stdout.strip() == '250.0'
+    # the core still validates the widened value with its own reason
+    neg = _set_raw(listener, 'controller', 'pid.p', -1)
+    assert not neg.successful
+    assert 'pid.p' in neg.reason
+    text = _set_raw(listener, 'controller', 'pid.p', 'abc')
+    assert not text.successful
+    assert _fsm_ctl('get', 'controller', 'pid.p').stdout.strip() == '250.0'
+    assert procs.stop(ctl) == 0
+    assert procs.stop(plant) == 0
+    # a string for a number in a parameter file: one line with the reason, not a traceback
+    bad = subprocess.run(
+        [
+            str(BIN / 'fsm-controller'),
+            '--ros-args',
+            '-r',
+            '__ns:=/fsm',
+            '--params-file',
+            str(params_file({'controller': {'pid.p': 'abc'}}, name='bad.yaml')),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert bad.returncode != 0
+    out = bad.stderr + bad.stdout
+    assert "invalid parameter pid.p: expected double, got string 'abc'" in out, out
+    assert 'Traceback' not in out, out
