@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from fsm_analysis import paper
 from fsm_analysis.engine import BaseMotion, Trace, base_motion, simulate, still_base
 from fsm_analysis.errors import ScenarioError
 from fsm_analysis.metrics import ErrorMetrics, Spectrum, error_metrics, mean_metrics, spectrum
@@ -53,13 +54,14 @@ from fsm_analysis.prediction import plant_ss
 from fsm_analysis.scenario import Scenario, load_scenario
 from fsm_analysis.sysid.path_fit import DisturbancePathFit, identify_disturbance_path
 from fsm_control import DiscreteSS, LoopAnalysis, create
+from fsm_control.feedforward import MODES as FEEDFORWARD_MODES
 from fsm_control.feedforward import AdaptiveFeedforward, FixedFeedforward, design_lead
 
 FloatArray = NDArray[np.float64]
 URAD = 1e6
-FEEDFORWARDS: tuple[str, ...] = ('none', 'fixed', 'adaptive')
+FEEDFORWARDS: tuple[str, ...] = FEEDFORWARD_MODES  # the law core's list, one home
 DESIGNS: tuple[str, ...] = ('model', 'identified')
-MODES: tuple[str, ...] = ('pid', 'dob', 'arc')
+MODES: tuple[str, ...] = paper.MODES  # the paper's three laws
 #: The metric window starts here [s]: the loop's settling and 2 s of learning.
 STUDY_SETTLE_S = 3.0
 #: Length of the Wiener bound's FIR [taps] (51 ms at 5 kHz: longer than any path's memory).

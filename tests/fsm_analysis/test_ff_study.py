@@ -60,18 +60,22 @@ def test_coherence_of_the_partial_scenario_is_what_it_states() -> None:
     assert np.mean(c[band]) == pytest.approx(0.9, abs=0.03)
 
 
-def test_the_path_identification_recovers_the_dynamic_path() -> None:
-    case = fs.study_cases(['ff-dynamic-path'])[0]
-    sc = case.scenario
-    n = round(6.0 / sc.dt)
-    motion = base_motion(sc.vibration, dt=sc.dt, n_steps=n, seeds=(0,))
-    tr = simulate(
+def _arc_run(sc, seconds: float = 6.0):
+    """`seconds` of ARC without feedforward on seed 0 of the scenario's vibration."""
+    n = round(seconds / sc.dt)
+    return simulate(
         controller=sc.controller.with_updates({'mode': 'arc'}),
         plant=sc.plant,
         n_steps=n,
         seeds=(0,),
-        base=motion,
+        base=base_motion(sc.vibration, dt=sc.dt, n_steps=n, seeds=(0,)),
     )
+
+
+def test_the_path_identification_recovers_the_dynamic_path() -> None:
+    case = fs.study_cases(['ff-dynamic-path'])[0]
+    sc = case.scenario
+    tr = _arc_run(sc)
     fit = identify_disturbance_path(
         accel=tr.accel[:, 0],
         measured=tr.measured[:, 0],
@@ -95,15 +99,7 @@ def test_fixed_feedforward_from_fsm_sysid_of_a_recorded_bag(tmp_path: Path) -> N
     parameter file it writes, and the vibration error comes down to the goal of the issue."""
     case = fs.study_cases(['paper-vibration'])[0]
     sc = case.scenario
-    n = round(6.0 / sc.dt)
-    motion = base_motion(sc.vibration, dt=sc.dt, n_steps=n, seeds=(0,))
-    tr = simulate(
-        controller=sc.controller.with_updates({'mode': 'arc'}),
-        plant=sc.plant,
-        n_steps=n,
-        seeds=(0,),
-        base=motion,
-    )
+    tr = _arc_run(sc)
     write_disturbance_bag(tr, tmp_path / 'bag')
     assert sysid_main(['--disturbance', str(tmp_path / 'bag'), '--out', str(tmp_path / 'id')]) == 0
     doc = yaml.safe_load((tmp_path / 'id' / 'feedforward.yaml').read_text())
@@ -113,6 +109,7 @@ def test_fixed_feedforward_from_fsm_sysid_of_a_recorded_bag(tmp_path: Path) -> N
     assert summary['params'] == params
     # the controller takes the file as it is (the node's own parameter path)
     ctl = config_from_params({'mode': 'arc', **params}, base=sc.controller)
+    n = tr.measured.shape[0]
     other = base_motion(sc.vibration, dt=sc.dt, n_steps=n, seeds=(1,))  # another realization
     run = simulate(controller=ctl, plant=sc.plant, n_steps=n, seeds=(1,), base=other)
     rms = float(np.sqrt(np.mean(run.error[round(1.0 / sc.dt) :] ** 2))) * 1e6

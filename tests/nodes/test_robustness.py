@@ -24,6 +24,11 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent
 
 
+def _node(exe: str, params: Path) -> list[str]:
+    """The command line of one node of the suite under /fsm with a parameter file."""
+    return [str(BIN / exe), '--ros-args', '-r', '__ns:=/fsm', '--params-file', str(params)]
+
+
 def _controller_diag(listener) -> list[tuple[int, str, dict[str, str]]]:
     out = []
     for arr in listener.get('/diagnostics'):
@@ -52,25 +57,11 @@ def test_watchdog_trips_on_plant_loss_and_recovers(
         }
     )
     ctl = procs.start(
-        [
-            str(BIN / 'fsm-controller'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-controller', params),
         name='controller',
     )
     plant = procs.start(
-        [
-            str(BIN / 'fsm-plant-sim'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-plant-sim', params),
         name='plant',
     )
     listener.wait_for(lambda: len(listener.get('/fsm/command')) > 500, 60, 'the loop to run')
@@ -95,14 +86,7 @@ def test_watchdog_trips_on_plant_loss_and_recovers(
     # a new plant process: the controller accepts its fresh clock and recovers
     n_zero = len(listener.get('/fsm/command'))
     plant2 = procs.start(
-        [
-            str(BIN / 'fsm-plant-sim'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-plant-sim', params),
         name='plant2',
     )
     try:
@@ -140,14 +124,7 @@ def test_nan_measurements_never_reach_the_command(procs, listener, params_file) 
     listener.subscribe('/diagnostics', DiagnosticArray, qos_profiles.EVENTS)
     params = params_file({'controller': {'watchdog_timeout': 5.0, 'mode': 'arc'}})
     ctl = procs.start(
-        [
-            str(BIN / 'fsm-controller'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-controller', params),
         name='controller',
     )
     pub = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
@@ -269,14 +246,7 @@ def test_node_level_ranges_are_enforced_on_set_and_at_start(procs, params_file) 
     # the same range from a parameter file ends the node with the reason
     params = params_file({'controller': {'watchdog_timeout': -1.0}})
     bad = subprocess.run(
-        [
-            str(BIN / 'fsm-controller'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-controller', params),
         capture_output=True,
         text=True,
         timeout=60,
@@ -410,25 +380,11 @@ def test_integers_are_taken_for_doubles_at_start_and_on_set(procs, listener, par
         {'controller': {'pid.p': 100, 'pid.i': 0}, 'plant_sim': {'model.num': [455000]}}
     )
     ctl = procs.start(
-        [
-            str(BIN / 'fsm-controller'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-controller', params),
         name='controller',
     )
     plant = procs.start(
-        [
-            str(BIN / 'fsm-plant-sim'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params),
-        ],
+        _node('fsm-plant-sim', params),
         name='plant_sim',
     )
     assert _fsm_ctl('get', 'controller', 'pid.p').stdout.strip() == '100.0'
@@ -448,14 +404,7 @@ def test_integers_are_taken_for_doubles_at_start_and_on_set(procs, listener, par
     assert procs.stop(plant) == 0
     # a string for a number in a parameter file: one line with the reason, not a traceback
     bad = subprocess.run(
-        [
-            str(BIN / 'fsm-controller'),
-            '--ros-args',
-            '-r',
-            '__ns:=/fsm',
-            '--params-file',
-            str(params_file({'controller': {'pid.p': 'abc'}}, name='bad.yaml')),
-        ],
+        _node('fsm-controller', params_file({'controller': {'pid.p': 'abc'}}, name='bad.yaml')),
         capture_output=True,
         text=True,
         timeout=60,
