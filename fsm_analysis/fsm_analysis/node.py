@@ -13,7 +13,7 @@ what is in flight and close the bag completely; after a SIGKILL at most the last
 `flush_interval_s` is lost (`fsm-bag recover` rebuilds the index).
 
 Gate: `measured` (`gate_topic`) is subscribed last: once it has a publisher and every other
-subscription has matched the publishers the graph shows, the graph unchanged for 0.5 s (at
+subscription has matched the publishers the graph shows and those `gate_publishers` names, the graph unchanged for 0.5 s (at
 most `gate_timeout_s` after that publisher appeared). A lock-step plant started with
 wait_for_subscribers:=2 waits for that subscription, so the recorder hears every topic from
 sample 0. Losses of the contract's per-sample streams are inferred
@@ -148,6 +148,9 @@ class AnalysisNode(Node):
         self.gate_timeout = float(values['gate_timeout_s'])
         self.t_start = time.monotonic()
         self.gate_check = lossless.Gate(timeout_s=self.gate_timeout)
+        self.gate_expected = {
+            self.resolve_topic_name(str(t)) for t in values['gate_publishers'] or [] if str(t)
+        }
         self.deferred = [
             self.watch[n]
             for n in dict.fromkeys(
@@ -274,6 +277,7 @@ class AnalysisNode(Node):
                     publishers=count,
                     matched=o.sub.get_publisher_count(),
                     latched_unseen=not o.seen and self._is_latched_contract(o),
+                    expected=int(o.name in self.gate_expected),
                 )
             )
         decision = self.gate_check.check(self.count_publishers(w.name), streams, now)

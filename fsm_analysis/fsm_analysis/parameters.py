@@ -119,6 +119,16 @@ NODE_SPECS: Final = (
         read_only=True,
     ),
     ParamSpec(
+        name='gate_publishers',
+        default=[''],
+        description=(
+            'Topics whose publisher the recorder must have matched before the gate opens, '
+            'whether the graph shows it yet or not (fsm-launch lists what its nodes publish); '
+            "[''] for none"
+        ),
+        read_only=True,
+    ),
+    ParamSpec(
         name='defer_topics',
         default=[''],
         description=(

@@ -34,6 +34,7 @@ from fsm_bringup.launch import (
     Graph,
     check_bag,
     expected_streams,
+    gate_recorder,
 )
 from fsm_bringup.paramfile import node_params, to_ros_yaml
 
@@ -178,6 +179,7 @@ def run_graph(
     # makes progress (fsm_bringup.launch.Graph.stop), and the loop nodes wait for its
     # acknowledgements before they leave.
     per_node['analysis']['drain_timeout_s'] = STOP_TIMEOUT_S
+    gate_recorder(per_node, namespace, timeout_s=0.5 * START_TIMEOUT_S)
     logs = out / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     params_file = logs / 'params.yaml'

@@ -62,6 +62,9 @@ RT_PRIORITY = {'plant_sim': 80, 'controller': 80, 'vibration': 70, 'analysis': 6
 STUCK_S = 2.0
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 30.0
+#: A loop node waits up to the stop timeout for its readers' acknowledgements (FSM_ACK_WAIT_S)
+#: and then still has to leave: killed only this long after that.
+LEAVE_GRACE_S = 5.0
 
 
 def executable(name: str) -> str:
@@ -86,6 +89,8 @@ class Child:
     log: Path
     handle: IO[bytes] | None = None
     killed: bool = False
+    #: Why it was killed (for the last lines of the launcher).
+    kill_reason: str = ''
     _seen: int = 0
     _text: str = ''
 
@@ -191,21 +196,22 @@ class Graph:
     def stop(self, timeout: float = STOP_TIMEOUT_S, *, stuck_s: float = STUCK_S) -> dict[str, int]:
         """Stop everything; returns exit codes (a killed node: -9, and `killed` is set).
 
-        The loop nodes get SIGINT first and `timeout` to leave (they wait for their readers'
-        acknowledgements). The recorder then gets SIGINT and keeps going as long as it makes
-        progress (its drain count or its log grows) and the timeout allows: one that makes
-        none for `stuck_s` is killed.
+        The loop nodes get SIGINT first and `timeout` (+ `LEAVE_GRACE_S`) to leave (they wait
+        up to `timeout` for their readers' acknowledgements). The recorder then gets SIGINT
+        and its own `timeout`, and keeps going as long as it makes progress (its drain count
+        or its log grows): one that makes none for `stuck_s` is killed.
         """
         first = [c for c in self.children if c.name not in LAST_TO_STOP]
         last = [c for c in self.children if c.name in LAST_TO_STOP]
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + timeout + LEAVE_GRACE_S
         self._signal(first)
         for c in first:
             try:
                 c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self._kill(c)
+                self._kill(c, f'still running {timeout + LEAVE_GRACE_S:g} s after SIGINT')
         self._signal(last)
+        deadline = time.monotonic() + timeout
         for c in last:
             self._wait_progressing(c, deadline, stuck_s)
         for c in self.children:
@@ -221,9 +227,10 @@ class Graph:
                     c.proc.send_signal(signal.SIGINT)
 
     @staticmethod
-    def _kill(child: Child) -> None:
+    def _kill(child: Child, reason: str) -> None:
         if child.proc.poll() is None:
             child.killed = True
+            child.kill_reason = reason
             child.proc.kill()
         child.proc.wait(timeout=5.0)
 
@@ -236,7 +243,10 @@ class Graph:
             if seen != mark:
                 mark, moved = seen, now
             if now - moved >= stuck_s or now >= deadline:
-                self._kill(child)
+                reason = (
+                    f'no progress for {stuck_s:g} s' if now - moved >= stuck_s else 'stop timeout'
+                )
+                self._kill(child, reason)
                 return
             time.sleep(0.05)
 
@@ -374,6 +384,7 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         for node in ('plant_sim', 'vibration'):
             subs = int(per_node[node].get('wait_for_subscribers', 1))
             per_node[node]['wait_for_subscribers'] = max(subs, 2)
+        gate_recorder(per_node, args.namespace, timeout_s=0.5 * args.start_timeout)
     stamp = datetime.now(UTC).strftime('%Y%m%d-%H%M%S')
     log_dir = args.log_dir or Path('runs') / f'{stamp}-launch'
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -431,6 +442,26 @@ def expected_streams(per_node: Mapping[str, Mapping[str, Any]], namespace: str) 
     return out
 
 
+def gate_recorder(per_node: dict[str, dict[str, Any]], namespace: str, *, timeout_s: float) -> None:
+    """Tell the recorder which publishers to match before it lets the run start (its gate,
+    `fsm_analysis.node`): every stream of the run, the latched mode, the accelerometer and,
+    in lock-step, /clock. A publisher the graph does not show yet is otherwise not waited
+    for, and a writer that leaves before it matched a late reader never hands over its
+    history (seen beside a busy process: a bag without a single command)."""
+    ns = '/' + (namespace.strip('/') or 'fsm')
+    wanted = [
+        *expected_streams(per_node, namespace),
+        f'{ns}/controller/state',
+        f'{ns}/controller/mode',
+        f'{ns}/accelerometer',
+    ]
+    if per_node['plant_sim'].get('time_mode', 'lockstep') == 'lockstep':
+        wanted.append('/clock')
+    rec = per_node['analysis']
+    rec.setdefault('gate_publishers', list(dict.fromkeys(wanted)))
+    rec.setdefault('gate_timeout_s', float(timeout_s))
+
+
 def check_bag(
     path: Path,
     *,
@@ -447,7 +478,7 @@ def check_bag(
     measured = '/' + namespace.strip('/') + '/measured'
     problems: list[str] = []
     if recorder is not None and recorder.killed:
-        problems.append(f'the recorder was killed (no progress for {STUCK_S:g} s)')
+        problems.append(f'the recorder was killed ({recorder.kill_reason})')
     elif recorder is not None and recorder.proc.returncode != 0:
         problems.append(f'the recorder exited with code {recorder.proc.returncode}')
     try:

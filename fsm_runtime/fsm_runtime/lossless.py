@@ -108,6 +108,14 @@ class Stream:
     matched: int
     #: A latched topic whose sample has not arrived yet (its writer does not know us yet).
     latched_unseen: bool = False
+    #: Publishers the recorder was told to expect (`gate_publishers`) whether the graph
+    #: shows them yet or not: under load a publisher can be invisible for seconds.
+    expected: int = 0
+
+    @property
+    def wanted(self) -> int:
+        """Publishers to match before the gate opens."""
+        return max(self.publishers, self.expected)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,7 +131,7 @@ class Gate:
 
     The gate waits for a publisher of the gate topic itself (the plant), then for the graph
     to hold still for `stable_s` with every other subscription matched to the publishers it
-    shows and every latched topic delivered, at most `timeout_s` after that first publisher
+    shows (and to the ones it was told to expect) and every latched topic delivered, at most `timeout_s` after that first publisher
     appeared. Matched at the reader does not mean matched at the writer: the latched
     `controller/mode` arriving shows that writer knows us; other writers may match later
     still (seen under load), and their transient-local history covers that.
@@ -150,8 +158,8 @@ class Gate:
         if signature != self._signature:
             self._signature = signature
             self._stable_since = t
-        pending = tuple(s.name for s in others if s.publishers > s.matched)
-        pending += tuple(s.name for s in others if s.publishers > 0 and s.latched_unseen)
+        pending = tuple(s.name for s in others if s.wanted > s.matched)
+        pending += tuple(s.name for s in others if s.wanted > 0 and s.latched_unseen)
         settled = not pending and t - self._stable_since >= self.stable_s
         if not settled and t - self.seen_at < self.timeout_s:
             return GateDecision(open=False)
@@ -264,11 +272,24 @@ def wait_for_acks(node: Node, budget_s: float) -> None:
         ):
             time.sleep(0.01)
     for pub in list(node.publishers):
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return
+        t0 = time.monotonic()
+        warned = False
         with contextlib.suppress(Exception):
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if pub.wait_for_all_acked(Duration(nanoseconds=int(min(left, 1.0) * 1e9))):
+                    break
+                if not warned and time.monotonic() - t0 >= PACE_WARN_S:
+                    # says which reader holds the stop (a stopped or stuck subscriber)
+                    warned = True
+                    node.get_logger().warning(
+                        f'{pub.topic_name}: waiting for {pub.get_subscription_count()} '
+                        f'reader(s) to acknowledge before leaving (up to {left:.0f} s more)'
+                    )
+        if deadline - time.monotonic() <= 0:
+            return
 
 
 __all__ = [

@@ -93,6 +93,9 @@ class VibrationNode(Node):
         self.republished = 0
         self.published = 0
         self.exhausted = False
+        #: Once every expected reader has matched, the run is on: a reader that leaves later
+        #: (a recorder stopped or crashed) must not cut the plant's supply and stall the loop.
+        self.readers_seen = False
         if self.lockstep:
             self.create_subscription(
                 ClockMsg,
@@ -152,6 +155,12 @@ class VibrationNode(Node):
             self.enabled = bool(updates['enabled'])
         return None
 
+    def _readers_matched(self) -> bool:
+        """Whether publishing may go on: the expected readers matched once (a latch)."""
+        if not self.readers_seen and self.pub.get_subscription_count() >= self.wait_subs:
+            self.readers_seen = True
+        return self.readers_seen
+
     def _take(self, n: int) -> np.ndarray:
         try:
             block = self.source.next(n)
@@ -197,11 +206,7 @@ class VibrationNode(Node):
     def _top_up(self) -> None:
         # Nothing before the plant's first /clock: a burst sent to an early subscriber (the
         # recorder) could reach the plant before the plant has matched, and be lost for it.
-        if (
-            self.exhausted
-            or self.clock_index < 0
-            or self.pub.get_subscription_count() < self.wait_subs
-        ):
+        if self.exhausted or self.clock_index < 0 or not self._readers_matched():
             return
         target = self.clock_index + self.lead
         n = target - self.next_index
@@ -219,7 +224,7 @@ class VibrationNode(Node):
     # -- real time ----------------------------------------------------------------------------
 
     def _realtime_block(self) -> None:
-        if self.exhausted or self.pub.get_subscription_count() < self.wait_subs:
+        if self.exhausted or not self._readers_matched():
             return
         now = self.get_clock().now().nanoseconds
         rows = self._take(self.block)
@@ -234,6 +239,7 @@ class VibrationNode(Node):
             'published': self.published,
             'next_sample': self.next_index,
             'republished': self.republished,
+            'readers': self.pub.get_subscription_count(),
             'lead_samples': self.next_index - max(self.clock_index, 0) if self.lockstep else 0,
         }
         if self.exhausted:

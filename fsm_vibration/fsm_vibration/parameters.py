@@ -162,7 +162,8 @@ NODE_SPECS: Final = (
         default=1,
         description=(
             'Publish only once base_accel has this many matched readers (the plant, and a '
-            'recorder: fsm-launch --record sets 2, so the recorder gets every sample)'
+            'recorder: fsm-launch --record sets 2, so the recorder gets every sample); a '
+            'reader that leaves after that does not stop the publishing'
         ),
         min=0,
         max=100,

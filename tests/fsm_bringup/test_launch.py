@@ -119,7 +119,7 @@ def test_a_graph_that_does_not_start_in_time_is_stopped_with_exit_2(procs, tmp_p
             '--log-dir',
             str(tmp_path / 'logs'),
             '--start-timeout',
-            '6',
+            '12',  # the nodes are ready long before (<= 3 s beside a busy process)
             '--quiet',
         ],
         capture_output=True,
@@ -128,7 +128,7 @@ def test_a_graph_that_does_not_start_in_time_is_stopped_with_exit_2(procs, tmp_p
         check=False,
     )
     assert run.returncode == 2, run.stdout + run.stderr
-    assert 'the graph did not start within 6 s' in run.stderr
+    assert 'the graph did not start within 12 s' in run.stderr
     assert 'every node is ready, but the plant did not start' in run.stderr
 
 

@@ -42,3 +42,30 @@ def test_the_gate_opens_at_its_timeout_and_names_what_is_pending() -> None:
     more = Stream(name='/fsm/command', publishers=2, matched=2)
     assert not gate2.check(1, [more], now=0.6).open
     assert gate2.check(1, [more], now=1.1).open
+
+
+def test_the_gate_waits_for_an_expected_publisher_the_graph_does_not_show_yet() -> None:
+    # Under load the recorder's graph can miss the controller for seconds: a gate that only
+    # counted what the graph shows would open, and the controller's writer might leave before
+    # it ever matched the recorder (a bag without a command).
+    gate = Gate(timeout_s=10.0, stable_s=0.5)
+    unseen = Stream(name='/fsm/command', publishers=0, matched=0, expected=1)
+    mode = Stream(
+        name='/fsm/controller/mode', publishers=0, matched=0, latched_unseen=True, expected=1
+    )
+    assert not gate.check(1, [unseen, mode], now=0.0).open
+    assert not gate.check(1, [unseen, mode], now=5.0).open  # still, but not matched
+    seen = Stream(name='/fsm/command', publishers=1, matched=1, expected=1)
+    mode = Stream(
+        name='/fsm/controller/mode', publishers=1, matched=1, latched_unseen=True, expected=1
+    )
+    assert not gate.check(1, [seen, mode], now=5.1).open  # the mode writer does not know us yet
+    mode = Stream(name='/fsm/controller/mode', publishers=1, matched=1, expected=1)
+    assert not gate.check(1, [seen, mode], now=5.2).open  # the graph changed at 5.1 s
+    assert gate.check(1, [seen, mode], now=5.7).open
+    # never there: the gate opens at its timeout and names it
+    late = Gate(timeout_s=10.0, stable_s=0.5)
+    assert not late.check(1, [unseen], now=0.0).open
+    decision = late.check(1, [unseen], now=10.0)
+    assert decision.open
+    assert decision.pending == ('/fsm/command',)

@@ -26,6 +26,7 @@ class Listener:
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
         self.messages: dict[str, list[Any]] = {}
+        self.subscriptions: dict[str, Any] = {}
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
@@ -41,7 +42,16 @@ class Listener:
             with self.lock:
                 self.messages[topic].append(msg)
 
-        self.node.create_subscription(msg_type, topic, cb, qos)
+        self.subscriptions[topic] = self.node.create_subscription(msg_type, topic, cb, qos)
+
+    def unsubscribe(self, topic: str) -> None:
+        """Leave `topic` (the reader unmatches at once: a reader that went away)."""
+        self._stop.set()  # not while the executor waits on it
+        self.thread.join(timeout=2)
+        self.node.destroy_subscription(self.subscriptions.pop(topic))
+        self._stop.clear()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
 
     def get(self, topic: str) -> list[Any]:
         with self.lock:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -142,6 +142,26 @@ def test_lockstep_graph_equals_offline_engine(
     }
     u_graph = np.array([cmds[s] for s in sorted(uniq)[:N]])
     assert np.max(np.abs(u_graph - trace.command[:, 0, :])) <= 1e-9
+
+
+def test_a_reader_that_leaves_in_the_middle_of_a_run_does_not_stall_the_loop(
+    tmp_path: Path, procs, listener
+) -> None:
+    """The vibration source waits for its readers (the plant and a recorder) before the run
+    starts; a reader that leaves after that (a recorder stopped or crashed) must not stop the
+    plant's supply of base accelerations."""
+    listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
+    listener.subscribe('/fsm/base_accel', AccelStamped, LISTEN)
+    n = 5 * N  # seconds of wall time after the reader left: its leaving has been seen
+    extra = {'vibration': {'wait_for_subscribers': 2}, 'plant_sim': {'duration_s': n * 2e-4}}
+    nodes = _start(procs, _graph_params(tmp_path, 'pid', extra), listener)
+    listener.wait_for(lambda: len(listener.get('/fsm/measured')) > 500, 60, 'the graph to run')
+    listener.unsubscribe('/fsm/base_accel')
+    listener.wait_for(
+        lambda: nodes['plant_sim'].poll() is not None, 90, 'the plant to finish its duration'
+    )
+    assert nodes['plant_sim'].returncode == 0, procs.output(nodes['plant_sim'])
+    assert f'simulated {n} samples' in procs.output(nodes['plant_sim'])
 
 
 @pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
