@@ -143,6 +143,17 @@ def _with_seed(vibration: VibrationConfig, seed: int) -> VibrationConfig:
     return replace(vibration, seed=int(seed))
 
 
+def _path_of(plant: PlantConfig) -> tuple[object, ...]:
+    """What `DisturbancePath` and `Accelerometer` read of a plant config."""
+    return (
+        plant.coupling,
+        plant.coupling_path,
+        plant.rotation_coupling,
+        plant.disturbance_hold,
+        plant.accelerometer,
+    )
+
+
 def simulate(
     *,
     controller: ControllerConfig,
@@ -155,6 +166,7 @@ def simulate(
     schedule: Sequence[tuple[int, str | Mapping[str, object]]] = (),
     n_axes: int = 2,
     progress: Progress | None = None,
+    lane_plants: Sequence[PlantConfig] | None = None,
 ) -> Trace:
     """Run `n_steps` samples of every lane (one lane per seed) with the controller's mode.
 
@@ -162,6 +174,9 @@ def simulate(
     e.g. `{'feedforward.mode': 'adaptive'}`) at given samples, as a user does with a
     parameter: the change takes effect at that sample (bumpless, `ModeSwitcher.configure`).
     `disturbance` [V] and `base` (the base's motion) are exclusive.
+    `lane_plants` gives each lane its own true mirror (`MirrorPlant`'s `lane_configs`;
+    `plant` then sets what lanes share); with a `base`, the disturbance path and the
+    accelerometer are `plant`'s, so the lanes must not differ there.
     """
     dt = controller.loop.dt
     if n_steps < 1:
@@ -184,8 +199,18 @@ def simulate(
         if n_axes != 2:
             msg = f'a base motion drives two axes (tip <- x, tilt <- y), got n_axes={n_axes}'
             raise ScenarioError(msg)
+        for j, lp in enumerate(lane_plants or ()):
+            if _path_of(lp) != _path_of(plant):
+                msg = f'lane_plants[{j}] has its own disturbance path: give a disturbance [V]'
+                raise ScenarioError(msg)
     ctl = ModeSwitcher(config=controller, shape=shape)
-    mir = MirrorPlant(config=plant, dt=dt, n_axes=n_axes, seeds=tuple(seeds))
+    mir = MirrorPlant(
+        config=plant,
+        dt=dt,
+        n_axes=n_axes,
+        seeds=tuple(seeds),
+        lane_configs=None if lane_plants is None else tuple(lane_plants),
+    )
     path = DisturbancePath(config=plant, dt=dt, lanes=lanes) if base is not None else None
     sensor = (
         Accelerometer(config=plant.accelerometer, dt=dt, seeds=tuple(seeds))

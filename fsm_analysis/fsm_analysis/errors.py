@@ -13,3 +13,7 @@ class ScenarioError(AnalysisError):
 
 class SysIdError(AnalysisError):
     """System identification cannot run on the given data; the message says what is missing."""
+
+
+class ClusterError(AnalysisError):
+    """A compute cluster cannot be named, started or reached."""

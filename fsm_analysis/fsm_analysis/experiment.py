@@ -14,7 +14,6 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,6 +142,12 @@ def _run_group(args: tuple[str, tuple[Scenario, ...], tuple[int, ...]]) -> list[
     return results
 
 
+def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
+    """The scenario run for `duration_s`; a short run keeps 80 % of its samples for metrics."""
+    d = float(duration_s)
+    return scenario.with_(duration_s=d, settle_s=min(scenario.settle_s, 0.2 * d))
+
+
 def _compatible(a: Scenario, b: Scenario) -> bool:
     return (
         a.plant == b.plant
@@ -171,13 +176,7 @@ def run_experiment(
         if m not in known:
             msg = f'unknown mode {m!r}; available: {", ".join(known)}'
             raise ScenarioError(msg)
-    scs = []
-    for sc in scenarios:
-        changes: dict[str, Any] = {}
-        if duration_s is not None:
-            changes['duration_s'] = float(duration_s)
-            changes['settle_s'] = min(sc.settle_s, 0.2 * float(duration_s))
-        scs.append(sc.with_(**changes) if changes else sc)
+    scs = [sc if duration_s is None else with_duration(sc, duration_s) for sc in scenarios]
     use_seeds = tuple(int(s) for s in (seeds if seeds is not None else scs[0].seeds))
     groups: list[list[Scenario]] = []
     for sc in scs:

@@ -114,3 +114,37 @@ def feedforward_asd_figure(
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def rms_distribution_figure(
+    rms_urad: Mapping[str, NDArray[np.float64]], path: Path, *, title: str
+) -> Path:
+    """Distribution of the error RMS over plant variants per mode: histogram and the
+    empirical CDF with p50/p95/p99 marked (stable variants only)."""
+    fig, (hist, cdf) = plt.subplots(1, 2, figsize=(11, 4.2))
+    finite = [v[np.isfinite(v)] for v in rms_urad.values()]
+    every = np.concatenate(finite) if finite else np.zeros(0)
+    bins = np.linspace(every.min(), every.max(), 40) if every.size > 1 else 10
+    for mode, ok in zip(rms_urad, finite, strict=True):
+        if not ok.size:
+            continue
+        color = COLORS.get(mode)
+        hist.hist(ok, bins=bins, color=color, alpha=0.45, label=_label(mode))
+        x = np.sort(ok)
+        cdf.step(
+            x, np.arange(1, x.size + 1) / x.size, where='post', color=color, label=_label(mode)
+        )
+        for q in (50, 95, 99):
+            cdf.axvline(float(np.percentile(ok, q)), color=color, ls=':', lw=0.8)
+    hist.set_xlabel('error RMS [urad]')
+    hist.set_ylabel('variants')
+    cdf.set_xlabel('error RMS [urad]')
+    cdf.set_ylabel('fraction of stable variants (dotted: p50, p95, p99)')
+    for ax in (hist, cdf):
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -95,6 +95,19 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in scenario_dir().glob('*.yaml'))
 
 
+def read_mapping(path: Path, what: str) -> dict[str, Any]:
+    """The YAML mapping in `path` (`what` names it in the errors, e.g. 'a scenario')."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        msg = f'{path}: not valid YAML: {exc}'
+        raise ScenarioError(msg) from exc
+    if not isinstance(data, dict):
+        msg = f'{path}: {what} is a mapping, got {type(data).__name__}'
+        raise ScenarioError(msg)
+    return data
+
+
 def _read(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> dict[str, Any]:
     path = Path(name_or_path)
     if not path.suffix:
@@ -102,14 +115,7 @@ def _read(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> dict[str, Any
     if not path.is_file():
         msg = f'no scenario {str(name_or_path)!r} (bundled: {", ".join(list_scenarios())})'
         raise ScenarioError(msg)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        msg = f'{path}: not valid YAML: {exc}'
-        raise ScenarioError(msg) from exc
-    if not isinstance(data, dict):
-        msg = f'{path}: a scenario is a mapping, got {type(data).__name__}'
-        raise ScenarioError(msg)
+    data = read_mapping(path, 'a scenario')
     data['path'] = str(path)
     base = data.pop('base', None)
     if base is None:

@@ -9,6 +9,7 @@ a documented exit code: 0 done, 1 error, 2 usage, 3 internal, 130 interrupted
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -32,6 +33,36 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         raise UsageError(message)
+
+
+def integer(minimum: int) -> Callable[[str], int]:
+    """argparse type: an integer >= `minimum` (a bad value is a usage error naming the bound)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            msg = f'expected an integer, got {text!r}'
+            raise argparse.ArgumentTypeError(msg) from None
+        if value < minimum:
+            msg = f'must be >= {minimum}, got {value}'
+            raise argparse.ArgumentTypeError(msg)
+        return value
+
+    return parse
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        msg = f'expected a number, got {text!r}'
+        raise argparse.ArgumentTypeError(msg) from None
+    if not (math.isfinite(value) and value > 0):
+        msg = f'must be a finite number > 0, got {text}'
+        raise argparse.ArgumentTypeError(msg)
+    return value
 
 
 def error(prog: str, message: str) -> None:

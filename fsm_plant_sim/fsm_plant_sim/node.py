@@ -180,7 +180,7 @@ class PlantNode(Node):
                 return str(exc)
             self.config = new
             self.path.set_coupling(new.coupling)
-            self.plant._sigma = new.sensor.noise_rms
+            self.plant.set_noise_rms(new.sensor.noise_rms)
         if 'resend_timeout' in updates:
             self.resend_timeout = float(updates['resend_timeout'])
         if 'clock_every' in updates:

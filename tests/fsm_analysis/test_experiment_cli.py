@@ -70,3 +70,27 @@ def test_bad_arguments() -> None:
     assert proc.returncode == 2
     assert 'no scenario' in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ('args', 'reason'),
+    [
+        (['paper', '--seeds', '-1'], 'argument --seeds: must be >= 0, got -1'),
+        (['paper', '--duration', '0'], 'argument --duration: must be a finite number > 0'),
+        (['paper', '--duration', 'nan'], 'argument --duration: must be a finite number > 0'),
+        (['paper', '--jobs', 'two'], "argument --jobs: expected an integer, got 'two'"),
+        (['run', 'paper-static', '--seeds', '1.5'], "expected an integer, got '1.5'"),
+    ],
+)
+def test_bad_numbers_are_one_line_not_a_traceback(args: list[str], reason: str) -> None:
+    # `paper --seeds -1` used to end in a 52-line PlantError traceback from a worker
+    proc = subprocess.run(
+        [str(BIN / 'fsm-experiment'), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count('\n') == 1, proc.stderr
+    assert reason in proc.stderr

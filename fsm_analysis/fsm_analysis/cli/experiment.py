@@ -6,6 +6,8 @@ fsm-experiment run feedforward [--cases ...] [--feedforward none,fixed,adaptive]
 fsm-experiment list
 fsm-experiment calibrate      # recompute the two calibrated knobs of paper-vibration
 fsm-experiment design         # recompute the gains from the design rules
+fsm-experiment montecarlo --variants N [--seeds S] [--uncertainty SCENARIO|FILE] [--duration S]
+                          [--chunk LANES] [--cluster ADDRESS|local:N] [--json PATH] [--figure PATH]
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from fsm_analysis.report import (
     text_tables,
 )
 from fsm_analysis.scenario import list_scenarios, load_scenario
+from fsm_msgs_py.commandline import Parser, UsageError, integer, positive
 
 
 def _out_dir(arg: str | None, tag: str) -> Path:
@@ -336,20 +339,98 @@ def _sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
+class _ProgressLine:
+    """`lanes done / total, elapsed, ETA` on stderr (one rewritten line on a terminal)."""
+
+    def __init__(self, *, quiet: bool) -> None:
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        elapsed = time.perf_counter() - self.t0
+        eta = f'{elapsed * (total - done) / done:.0f} s' if done else '?'
+        end = '\r' if self.tty and done < total else '\n'
+        print(
+            f'  {done}/{total} lanes ({100 * done / total:5.1f} %), {elapsed:.0f} s, ETA {eta}   ',
+            end=end,
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def _montecarlo(args: argparse.Namespace) -> int:
+    from fsm_analysis import montecarlo as mc
+    from fsm_analysis.cluster import open_backend, parse_cluster
+
+    if args.seeds < 0:
+        print(f'fsm-experiment: --seeds must be >= 0, got {args.seeds}', file=sys.stderr)
+        return 2
+    spec = parse_cluster(args.cluster) if args.cluster else None
+    unc = mc.load_uncertainty(args.uncertainty)
+    sc = mc.base_scenario(args.duration)
+    settings = mc.Settings(
+        variants=args.variants,
+        seeds=tuple(range(args.seeds)) if args.seeds else sc.seeds,
+        duration_s=args.duration,
+        modes=tuple(m.strip() for m in args.modes.split(',') if m.strip()),
+        chunk=args.chunk,
+        sample_seed=args.sample_seed,
+        margins=not args.no_margins,
+    )
+    if not args.quiet:
+        print(
+            f'Monte Carlo: {settings.variants} variants x {len(settings.seeds)} seeds x '
+            f'{", ".join(settings.modes)}, {sc.duration_s:g} s at {1 / sc.dt:g} Hz, chunks of '
+            f'{settings.chunk} lanes, {spec or "in-process"}',
+            file=sys.stderr,
+        )
+    t0 = time.perf_counter()
+    with open_backend(spec) as backend:
+        result = mc.run_montecarlo(
+            settings,
+            uncertainty=unc,
+            scenario=sc,
+            backend=backend,
+            progress=_ProgressLine(quiet=args.quiet),
+        )
+    wall = time.perf_counter() - t0
+    print(mc.text_report(result))
+    print(f'\n{result.lane_steps:.3g} lane-steps in {wall:.1f} s')
+    if args.figure:
+        from fsm_analysis import plots as pl
+
+        Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
+        pl.rms_distribution_figure(
+            {m.mode: m.rms for m in result.modes},
+            Path(args.figure),
+            title=f'Error RMS over {settings.variants} plant variants ({unc.name})',
+        )
+    if args.json:
+        doc = result.as_json() | {'wall_time_s': wall}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2) + '\n')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface."""
-    parser = argparse.ArgumentParser(prog='fsm-experiment', description=__doc__.split('\n\n')[0])
+    parser = Parser(prog='fsm-experiment', description=__doc__.split('\n\n')[0])
     sub = parser.add_subparsers(dest='command', required=True)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument(
-            '--seeds', type=int, default=0, help="number of seeds (default: the scenario's)"
+            '--seeds', type=integer(0), default=0, help="number of seeds (default: the scenario's)"
         )
-        p.add_argument('--duration', type=float, default=None, help='seconds per run')
+        p.add_argument('--duration', type=positive, default=None, help='seconds per run')
         p.add_argument('--modes', default=','.join(paper.MODES), help='comma-separated modes')
         p.add_argument('--out', default=None, help='output folder (default runs/<timestamp>-...)')
         p.add_argument('--json', default=None, help='write the results as JSON')
-        p.add_argument('--jobs', type=int, default=None, help='parallel processes (default: cores)')
+        p.add_argument(
+            '--jobs', type=integer(1), default=None, help='parallel processes (default: cores)'
+        )
         p.add_argument('--no-plots', action='store_true', help='skip the figures')
         p.add_argument(
             '--no-diagnose', action='store_true', help='skip the diagnostics of unreached figures'
@@ -379,12 +460,44 @@ def build_parser() -> argparse.ArgumentParser:
         'sensitivity', help='predicted comparison for other latencies and robustness bounds'
     )
     sens.add_argument('--json', default=None)
+    mcp = sub.add_parser(
+        'montecarlo', help='every mode on N sampled plants: stable fraction, RMS spread, Ms'
+    )
+    mcp.add_argument('--variants', type=int, required=True, help='number of sampled plants')
+    mcp.add_argument(
+        '--seeds',
+        type=int,
+        default=0,
+        help="noise/vibration seeds per variant (default: the scenario's)",
+    )
+    mcp.add_argument(
+        '--uncertainty',
+        default='model-error',
+        help='bundled scenario (its errors as ranges) or an uncertainty YAML file',
+    )
+    mcp.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
+    mcp.add_argument('--modes', default=','.join(paper.MODES), help='comma-separated modes')
+    mcp.add_argument('--chunk', type=int, default=500, help='lanes per task (default 500)')
+    mcp.add_argument(
+        '--cluster', default=None, help='local:N (N local Dask workers) or a scheduler address'
+    )
+    mcp.add_argument('--sample-seed', type=int, default=0, help='seed of the variant draws')
+    mcp.add_argument(
+        '--no-margins', action='store_true', help='skip the linearized loops (eigenvalues, Ms)'
+    )
+    mcp.add_argument('--json', default=None, help='write the results as JSON')
+    mcp.add_argument('--figure', default=None, help='write the RMS distribution as PNG')
+    mcp.add_argument('--quiet', action='store_true', help='no progress on stderr')
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f'fsm-experiment: error: {exc} (see fsm-experiment --help)', file=sys.stderr)
+        return 2
     try:
         if args.command == 'paper':
             return _run(
@@ -406,6 +519,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _calibrate()
         if args.command == 'sensitivity':
             return _sensitivity(args)
+        if args.command == 'montecarlo':
+            return _montecarlo(args)
         return _design()
     except AnalysisError as exc:
         print(f'fsm-experiment: {exc}', file=sys.stderr)
