@@ -10,8 +10,11 @@ SOURCES := $(shell find fsm_* -name '*.py' -o -name '*.yaml' -o -name '*.csv' -o
 PKGS   := fsm_msgs_py fsm_runtime fsm_control fsm_plant_sim fsm_vibration fsm_bag fsm_analysis fsm_bringup
 DEMO_ARGS ?=
 PYTEST_ARGS ?=
+# The Foxglove bridge test's client: the official JS libraries, versions pinned by the lock file.
+NODE_CLIENT := tests/fsm_bringup/foxglove_client
+NODE_STAMP  := $(NODE_CLIENT)/node_modules/.installed
 
-.PHONY: venv demo quick-demo experiment test lint typecheck pytest bench clean
+.PHONY: venv demo quick-demo experiment test lint typecheck pytest bench clean system-deps
 
 venv: $(STAMP)
 
@@ -38,7 +41,16 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy $(PKGS)
 
-pytest: $(STAMP)
+$(NODE_STAMP): $(NODE_CLIENT)/package.json $(NODE_CLIENT)/package-lock.json
+	cd $(NODE_CLIENT) && npm ci --no-audit --no-fund --loglevel=error
+	touch $(NODE_STAMP)
+
+# nftables (Debian) drops packets on the two-computer test's link; the tests run as root here.
+system-deps:
+	command -v nft >/dev/null || apt-get install -y -qq --no-install-recommends nftables \
+	  || (apt-get update -qq && apt-get install -y -qq --no-install-recommends nftables)
+
+pytest: $(STAMP) $(NODE_STAMP) system-deps
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest
@@ -50,4 +62,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/recorder.py
 
 clean:
-	rm -rf $(VENV) build install log .mypy_cache .ruff_cache .pytest_cache .hypothesis
+	rm -rf $(VENV) build install log .mypy_cache .ruff_cache .pytest_cache .hypothesis $(NODE_CLIENT)/node_modules

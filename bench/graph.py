@@ -9,6 +9,11 @@
 
     python bench/graph.py [--json PATH] [--realtime-s 30] [--samples 20000] [--record]
     python bench/graph.py --realtime [--realtime-s 60] [--rates 1000,5000] [--busy 0,1]
+    python bench/graph.py --foxglove [--repeat 3] [--samples 20000]
+
+`--foxglove` runs only the lock-step graph without and with the Foxglove bridge and a viewer
+(tests/fsm_bringup/foxglove_client/watch.mjs) of the shipped layout's topics, or of every
+channel, alternating, and prints the rates and their ratios (issue 15's goal: >= 90 %).
 
 `--realtime` runs only the real-time matrix: each rate, idle and beside busy processes, each
 with and without `fsm-launch --rt`, and prints one table.
@@ -29,9 +34,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 BIN = Path(sys.executable).parent
+VIEWER = Path(__file__).parents[1] / 'tests' / 'fsm_bringup' / 'foxglove_client' / 'watch.mjs'
 PING = textwrap.dedent("""
     import sys, time, rclpy, rclpy.executors
     from geometry_msgs.msg import Vector3Stamped
@@ -121,15 +128,88 @@ def _stamp(line: str) -> float:
     return float(line.split('[')[2].split(']')[0])
 
 
-def lockstep(samples: int, record: bool) -> dict[str, float]:
+def lockstep(
+    samples: int, record: bool, *, foxglove: bool = False, watch: str = ''
+) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         extra = ['--record', str(tmp / 'bag')] if record else []
-        _launch(tmp, {'plant_sim': {'duration_s': samples / 5000.0}}, extra)
+        viewer = None
+        if foxglove:
+            port = _free_port()
+            extra += ['--foxglove', str(port)]
+            viewer = subprocess.Popen(
+                ['node', str(VIEWER), f'ws://127.0.0.1:{port}', *([watch] if watch else [])],
+                cwd=VIEWER.parent,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+        try:
+            _launch(tmp, {'plant_sim': {'duration_s': samples / 5000.0}}, extra)
+        finally:
+            if viewer is not None:
+                viewer.terminate()
+                received = json.loads(viewer.communicate(timeout=30)[0] or '{}')
         log = (tmp / 'logs' / 'plant_sim.log').read_text().splitlines()
         start = next(_stamp(line) for line in log if 'graph complete' in line)
         end = next(_stamp(line) for line in log if 'samples (' in line)
-        return {'samples': samples, 'wall_s': end - start, 'steps_per_s': samples / (end - start)}
+        out: dict[str, Any] = {
+            'samples': samples,
+            'wall_s': end - start,
+            'steps_per_s': samples / (end - start),
+        }
+        if foxglove:
+            out['viewer_messages'] = received
+        return out
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(('127.0.0.1', 0))
+        return int(sock.getsockname()[1])
+
+
+def layout_topics() -> str:
+    """The topics the shipped Foxglove layout shows (what a user's viewer subscribes)."""
+    import re
+
+    from fsm_bringup.foxglove_layout import render
+
+    found = set(re.findall(r'"(/[a-z_/]+)\.[a-z]', render())) | {'/diagnostics'}
+    return ','.join(sorted(found))
+
+
+def foxglove_matrix(samples: int, repeat: int) -> dict[str, Any]:
+    """Lock-step rate without the bridge, and with it and a viewer of the shipped layout's
+    topics, and of every channel; alternating runs."""
+    cases = {'without': None, 'layout': layout_topics(), 'every channel': ''}
+    rates: dict[str, list[float]] = {k: [] for k in cases}
+    seen: dict[str, Any] = {}
+    for _ in range(repeat):
+        for name, watch in cases.items():
+            if watch is None:
+                rates[name].append(lockstep(samples, record=False)['steps_per_s'])
+                continue
+            run = lockstep(samples, record=False, foxglove=True, watch=watch)
+            rates[name].append(run['steps_per_s'])
+            seen[name] = run['viewer_messages']
+            if not seen[name]:
+                print(f'warning: the viewer ({name}) received nothing in this run')
+    base = float(np.median(rates['without']))
+    doc: dict[str, Any] = {'runs': rates, 'viewer_messages': seen, 'layout_topics': cases['layout']}
+    for name, values in rates.items():
+        med = float(np.median(values))
+        doc[f'ratio {name}'] = med / base
+        runs = ', '.join(f'{x:,.0f}' for x in values)
+        got = sum(seen.get(name, {}).values())
+        extra = f'; viewer got {got} messages in the last run' if name in seen else ''
+        print(
+            f'lock-step, {name:13s}: {med:,.0f} steps/s, ratio {med / base:.3f} (runs: {runs}){extra}'
+        )
+    print(f'layout topics: {cases["layout"]}  (goal: ratio >= 0.90)')
+    return doc
 
 
 def realtime(seconds: float, rate: float, *, rt: bool = False, busy: int = 0) -> dict[str, float]:
@@ -246,8 +326,16 @@ def main() -> int:
     p.add_argument('--realtime', action='store_true', help='only the real-time matrix')
     p.add_argument('--rates', default='1000,5000', help='real-time matrix: rates [Hz]')
     p.add_argument('--busy', default='0,1', help='real-time matrix: busy-process counts')
+    p.add_argument('--foxglove', action='store_true', help='only: without / with the bridge')
+    p.add_argument('--repeat', type=int, default=3, help='--foxglove: runs of each')
     args = p.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if args.foxglove:
+        doc = foxglove_matrix(args.samples, args.repeat)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({'foxglove': doc}, indent=2) + '\n')
+        return 0
     if args.realtime:
         rows = realtime_matrix(
             args.realtime_s,

@@ -10,11 +10,13 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'': ['py.typed', '*.yaml', '*.csv', '*.xml']},
+    package_data={'': ['py.typed', '*.yaml', '*.csv', '*.xml', 'foxglove/*.json']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('fsm_bringup/config/*.yaml')),
+        ('share/' + package_name + '/config', glob('fsm_bringup/fsm_bringup/config/*.yaml')),
+        ('share/' + package_name + '/foxglove', glob('fsm_bringup/foxglove/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
@@ -27,6 +29,7 @@ setup(
             'launch = fsm_bringup.entry:launch',
             'ctl = fsm_bringup.ctl:main',
             'demo = fsm_bringup.demo:main',
+            'foxglove_bridge = fsm_bringup.entry:foxglove_bridge',
         ],
     },
 )

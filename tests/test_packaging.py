@@ -29,7 +29,7 @@ EXECUTABLES = {
     'fsm_plant_sim': ('plant_sim',),
     'fsm_vibration': ('vibration_source',),
     'fsm_analysis': ('analysis', 'replay', 'experiment', 'analyze', 'sysid'),
-    'fsm_bringup': ('launch', 'ctl', 'demo'),
+    'fsm_bringup': ('launch', 'ctl', 'demo', 'foxglove_bridge'),
 }
 
 
@@ -110,3 +110,25 @@ def test_parameter_reference_is_current() -> None:
     assert (ROOT / 'docs' / 'parameters.md').read_text() == render(), (
         'regenerate: python -m fsm_bringup.paramdoc > docs/parameters.md'
     )
+
+
+def _console_scripts() -> list[str]:
+    import tomllib
+
+    return sorted(tomllib.loads((ROOT / 'pyproject.toml').read_text())['project']['scripts'])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('script', _console_scripts())
+def test_every_executable_answers_help(script: str) -> None:
+    # a node too: it takes only ROS arguments, and --help must not start it
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / script), '--help'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'usage:' in proc.stdout
+    assert 'ready:' not in proc.stdout + proc.stderr  # no node was started

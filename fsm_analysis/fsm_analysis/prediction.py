@@ -67,8 +67,14 @@ def mirror_accel_psd(vibration: VibrationConfig, f_hz: FloatArray) -> FloatArray
     return psd
 
 
-def noise_variance_gain(an: LoopAnalysis, *, measured: bool = True) -> float:
-    """||n -> e||_2^2 of the closed loop (exact, discrete Lyapunov equation)."""
+def noise_variance_gain(
+    an: LoopAnalysis, *, measured: bool = True, method: str | None = None
+) -> float:
+    """||n -> e||_2^2 of the closed loop (exact, discrete Lyapunov equation).
+
+    `method` ('direct' or 'bilinear') overrides the default choice: 'bilinear' is O(n^3)
+    and agrees within ~1e-7 away from poles at z = -1 (what an optimiser's inner loop needs).
+    """
     cl = an.closed
     j = cl.index('n', output=False)
     i = cl.index('e_meas' if measured else 'e_true', output=True)
@@ -80,7 +86,8 @@ def noise_variance_gain(an: LoopAnalysis, *, measured: bool = True) -> float:
     d = float(cl.D[i, j])
     # 'direct' (Kronecker) is exact for these small loops and, unlike 'bilinear', has no
     # trouble with poles at z = -1.
-    method = 'direct' if cl.n_states <= 60 else 'bilinear'
+    if method is None:
+        method = 'direct' if cl.n_states <= 60 else 'bilinear'
     p = linalg.solve_discrete_lyapunov(a, b @ b.T, method=method)
     return float((c @ p @ c.T)[0, 0] + d * d)
 

@@ -4,6 +4,8 @@
     fsm-ctl get controller pid.p
     fsm-ctl set controller arc.k 0.9
     fsm-ctl list controller
+    fsm-ctl lifecycle controller activate # = ros2 lifecycle set /fsm/controller activate
+    fsm-ctl lifecycle controller state
 
 NODE is a node name under --namespace (default /fsm) or a fully qualified name. A rejected
 set exits with code 1 and prints the node's reason.
@@ -19,6 +21,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import yaml
+
+from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError, positive
+from fsm_msgs_py.commandline import error as commandline_error
 
 EXIT_REJECTED = 1
 EXIT_UNREACHABLE = 3
@@ -61,17 +66,86 @@ def _coerce(text: str, current: Any) -> Any:
     return value
 
 
+#: lifecycle_msgs/Transition ids of the transitions a user asks for by name.
+TRANSITIONS = {'configure': 1, 'cleanup': 2, 'activate': 3, 'deactivate': 4}
+#: Shutdown is a different transition from each primary state.
+SHUTDOWN = {'unconfigured': 5, 'inactive': 6, 'active': 7}
+
+
+def _target(namespace: str, node_name: str) -> str:
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return node_name if node_name.startswith('/') else f'{ns}/{node_name}'
+
+
+def _lifecycle(args: argparse.Namespace) -> int:
+    """`fsm-ctl lifecycle NODE ACTION`: one transition, or the state, through the services."""
+    import rclpy
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    target = _target(args.namespace, args.node)
+    rclpy.init(args=['fsm_ctl'])
+    node = rclpy.create_node('fsm_ctl', start_parameter_services=False)
+    try:
+        get = node.create_client(GetState, f'{target}/get_state')
+        change = node.create_client(ChangeState, f'{target}/change_state')
+        if not (
+            get.wait_for_service(timeout_sec=args.timeout)
+            and change.wait_for_service(timeout_sec=args.timeout)
+        ):
+            print(
+                f'fsm-ctl: node {target} is not reachable (no lifecycle services within '
+                f'{args.timeout:g} s: not a managed node?)',
+                file=sys.stderr,
+            )
+            return EXIT_UNREACHABLE
+
+        def call(client: Any, request: Any) -> Any:
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
+            if not future.done() or future.result() is None:
+                print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
+                raise SystemExit(EXIT_UNREACHABLE)
+            return future.result()
+
+        state = call(get, GetState.Request()).current_state.label
+        if args.action == 'state':
+            print(state)
+            return 0
+        request = ChangeState.Request()
+        if args.action == 'shutdown':
+            if state not in SHUTDOWN:
+                print(f'fsm-ctl: {target} is {state}: no shutdown from there', file=sys.stderr)
+                return EXIT_REJECTED
+            request.transition.id = SHUTDOWN[state]
+        else:
+            request.transition.id = TRANSITIONS[args.action]
+        ok = call(change, request).success
+        now = call(get, GetState.Request()).current_state.label
+        if not ok:
+            print(
+                f'fsm-ctl: {target} refused {args.action} (from {state}, now {now}; '
+                'its log says why)',
+                file=sys.stderr,
+            )
+            return EXIT_REJECTED
+        print(f'{target}: {state} -> {now}')
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
-    p = argparse.ArgumentParser(prog='fsm-ctl', description=__doc__.split('\n\n')[0])
+    p = Parser(prog='fsm-ctl', description=__doc__.split('\n\n')[0])
     # The options are accepted before and after the sub-command (`fsm-ctl mode arc --timeout 2`).
-    common = argparse.ArgumentParser(add_help=False)
+    common = Parser(add_help=False)
     common.add_argument('--namespace', default=argparse.SUPPRESS)
     common.add_argument(
-        '--timeout', type=float, default=argparse.SUPPRESS, help='seconds to wait for the node'
+        '--timeout', type=positive, default=argparse.SUPPRESS, help='seconds to wait for the node'
     )
     p.add_argument('--namespace', default='/fsm')
-    p.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the node')
+    p.add_argument('--timeout', type=positive, default=10.0, help='seconds to wait for the node')
     sub = p.add_subparsers(dest='cmd', required=True)
     m = sub.add_parser('mode', help='switch the controller law', parents=[common])
     m.add_argument('mode')
@@ -84,7 +158,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     s.add_argument('value')
     ls = sub.add_parser('list', parents=[common])
     ls.add_argument('node')
-    args = p.parse_args(argv)
+    lc = sub.add_parser(
+        'lifecycle', help='drive a managed node (lifecycle_msgs services)', parents=[common]
+    )
+    lc.add_argument('node')
+    lc.add_argument('action', choices=(*TRANSITIONS, 'shutdown', 'state'))
+    try:
+        args = p.parse_args(argv)
+    except UsageError as exc:
+        commandline_error('fsm-ctl', f'{exc} (see fsm-ctl --help)')
+        return EXIT_USAGE
+    if args.cmd == 'lifecycle':
+        return _lifecycle(args)
 
     import rclpy
     from rclpy.parameter import Parameter
@@ -98,8 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         node_name = args.node
         param = getattr(args, 'param', None)
         text = getattr(args, 'value', None)
-    ns = '/' + args.namespace.strip('/') if args.namespace.strip('/') else ''
-    target = node_name if node_name.startswith('/') else f'{ns}/{node_name}'
+    target = _target(args.namespace, node_name)
     rclpy.init(args=['fsm_ctl'])
     node = rclpy.create_node('fsm_ctl', start_parameter_services=False)
     try:

@@ -37,6 +37,8 @@ from fsm_bringup.launch import (
     gate_recorder,
 )
 from fsm_bringup.paramfile import node_params, to_ros_yaml
+from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError
+from fsm_msgs_py.commandline import error as commandline_error
 
 MODES = ('pid', 'dob', 'arc')
 CONDITIONS = ('static', 'vibration')
@@ -298,7 +300,7 @@ def run_graph(
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface."""
-    p = argparse.ArgumentParser(prog='fsm-demo', description=__doc__.split('\n\n')[0])
+    p = Parser(prog='fsm-demo', description=__doc__.split('\n\n')[0])
     p.add_argument(
         '--quick',
         action='store_true',
@@ -312,7 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        commandline_error('fsm-demo', f'{exc} (see fsm-demo --help)')
+        return EXIT_USAGE
     plan = QUICK if args.quick else FULL
     out = _out_dir(args.out)
     # Refuse before anything is written: an earlier run's bag, logs and report stay intact.

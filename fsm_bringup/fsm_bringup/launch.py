@@ -40,6 +40,8 @@ from typing import IO, Any
 import numpy as np
 
 from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
+from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError, integer
+from fsm_msgs_py.commandline import error as commandline_error
 from fsm_runtime import markers, shim
 
 EXECUTABLES = {
@@ -47,6 +49,7 @@ EXECUTABLES = {
     'vibration': 'fsm-vibration',
     'controller': 'fsm-controller',
     'analysis': 'fsm-analysis-node',
+    'foxglove_bridge': 'fsm-foxglove-bridge',
 }
 # Only the recorder needs ROS time to be simulated time (its log times); the controller and
 # the vibration source work from message stamps and /clock directly, so they skip the extra
@@ -253,7 +256,7 @@ class Graph:
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface."""
-    p = argparse.ArgumentParser(prog='fsm-launch', description=__doc__.split('\n\n')[0])
+    p = Parser(prog='fsm-launch', description=__doc__.split('\n\n')[0])
     p.add_argument(
         '--params', type=Path, default=None, help='ROS 2 parameter YAML (overrides the scenario)'
     )
@@ -296,6 +299,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument('--no-vibration', action='store_true', help='run without the vibration source')
     p.add_argument(
+        '--no-activate',
+        action='store_true',
+        help=(
+            'leave the (managed) controller configured but inactive: it commands nothing until '
+            "'fsm-ctl lifecycle controller activate'"
+        ),
+    )
+    p.add_argument(
         '--rt',
         action='store_true',
         help='real-time scheduling (SCHED_FIFO, mlockall, frozen gc): see docs/nodes.md',
@@ -305,6 +316,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=_cpus,
         default=(),
         help='with --rt: pin the plant and the controller to these CPUs (e.g. 1 or 0,1)',
+    )
+    p.add_argument(
+        '--foxglove',
+        type=integer(1),
+        nargs='?',
+        const=8765,
+        default=None,
+        metavar='PORT',
+        help='serve the Foxglove WebSocket protocol on localhost:PORT (default 8765): live '
+        'view and live tuning (fsm_bringup/foxglove/fsm.json is the layout)',
     )
     p.add_argument(
         '--log-dir',
@@ -374,6 +395,12 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
     if args.time_mode is not None:
         for node in ('plant_sim', 'vibration'):
             per_node[node]['time_mode'] = args.time_mode
+    if args.foxglove is not None:
+        per_node['foxglove_bridge'] = {**per_node.get('foxglove_bridge', {}), 'port': args.foxglove}
+    if args.no_activate:
+        # The controller is a lifecycle node that configures and activates itself in that
+        # order (autostart, its transition_event topic shows both); here it stops at inactive.
+        per_node['controller']['autostart'] = 'inactive'
     if args.no_vibration:
         per_node['plant_sim']['disturbance'] = 'none'
     if args.record is not None:
@@ -522,7 +549,11 @@ def check_bag(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        commandline_error('fsm-launch', f'{exc} (see fsm-launch --help)')
+        return EXIT_USAGE
     try:
         per_node, log_dir = prepare(args)
     except Exception as exc:
@@ -548,6 +579,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         names.insert(0, 'vibration')
     if args.record is not None:
         names.insert(0, 'analysis')
+    if args.foxglove is not None:
+        names.insert(0, 'foxglove_bridge')
     for name in names:
         graph.start(name, sim_time=lockstep and name in SIM_TIME_NODES)
     if not args.quiet:

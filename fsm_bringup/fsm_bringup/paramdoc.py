@@ -62,6 +62,7 @@ def _table(specs: Sequence[ParamSpec], build: ConfigBuilder | None = None) -> li
 def node_specs() -> dict[str, list[ParamSpec]]:
     """Node name -> the parameters it declares (what the launcher checks a params file by)."""
     from fsm_analysis import parameters as analysis
+    from fsm_bringup.foxglove_params import SPECS as BRIDGE
     from fsm_control import parameters as controller
     from fsm_plant_sim import parameters as plant
     from fsm_runtime.realtime import SPECS as REALTIME
@@ -73,6 +74,7 @@ def node_specs() -> dict[str, list[ParamSpec]]:
         'plant_sim': [*plant.parameter_specs(), *REALTIME],
         'vibration': [*vibration.parameter_specs(), *REALTIME],
         'analysis': [*analysis.parameter_specs(), *REALTIME],
+        'foxglove_bridge': [*BRIDGE, *REALTIME],
     }
 
 
@@ -128,7 +130,46 @@ def render() -> str:
         *_table(specs['vibration'], build['vibration']),
     ]
     out += ['', '## /fsm/analysis', '', *_table(specs['analysis'])]
+    out += ['', '## /fsm/foxglove_bridge', '', *_table(specs['foxglove_bridge'])]
+    out += ['', *topic_table()]
     return '\n'.join(out) + '\n'
+
+
+def _qos(policy: Any) -> str:
+    history = 'keep all' if policy.history == 'keep_all' else f'keep last {policy.depth}'
+    return (
+        f'{policy.reliability.replace("_", " ")}, {policy.durability.replace("_", " ")}, {history}'
+    )
+
+
+def topic_table() -> list[str]:
+    """Every contract topic with its type and the QoS its publisher offers and its
+    subscribers request (from `fsm_msgs_py.topics` and `fsm_msgs_py.qos`, their one home)."""
+    from fsm_msgs_py import qos, topics
+
+    rows = [
+        '## Topics and QoS',
+        '',
+        'Relative names are under the namespace (`/fsm`). A gimbal stack that feeds `measured`',
+        '(or reads `command`) with sensor-data QoS talks to the controller with',
+        '`lossless:=false`; a reliable, transient-local publisher matches every subscriber here.',
+        '',
+        '| topic | type | unit | publisher offers | lossless subscriber | sensor-data subscriber |',
+        '|---|---|---|---|---|---|',
+    ]
+    for spec in topics.ALL_TOPICS:
+        pub = _qos(qos.publisher_policy(spec))
+        lossless = _qos(qos.subscriber_policy(spec, lossless=True))
+        sensor = _qos(qos.subscriber_policy(spec, lossless=False))
+        rows.append(
+            f'| `{spec.name}` | {spec.type} | {spec.unit} | {pub} | {lossless} | {sensor} |'
+        )
+    rows += [
+        '',
+        f'A recorder requests {_qos(qos.STREAM_RECORDER)} for the streams (it gets the '
+        "publisher's history, and a lock-step plant paces itself to it).",
+    ]
+    return rows
 
 
 if __name__ == '__main__':

@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle.node import LifecycleNodeMixin
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
@@ -40,6 +41,7 @@ from fsm_control.parameters import NODE_SPECS, config_from_params, core_updates,
 from fsm_control.switching import ControllerConfig, ModeSwitcher
 from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError, FrameError
+from fsm_msgs_py.paramspec import check_value
 from fsm_msgs_py.units import ACTUATOR_FRAME
 from fsm_runtime import declare, lossless, qos_profiles, spin
 from fsm_runtime.diagnostics import ERROR, OK, WARN, Diagnostics
@@ -57,20 +59,189 @@ def _node_supports(config: ControllerConfig) -> str | None:
     return None
 
 
-class ControllerNode(Node):
-    """The switchable FSM controller."""
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+
+
+class ControllerNode(LifecycleNode):
+    """The switchable FSM controller, a managed (lifecycle) node.
+
+    configure validates every parameter and builds the law, its topics and timers;
+    activate starts commanding bumplessly from the next valid measurement; deactivate stops
+    the law (one 0 V command, or none: `deactivate_output`); cleanup / shutdown release
+    everything; an error in a transition goes through ErrorProcessing with 0 V. `autostart`
+    says which state the node brings itself to at start (a lifecycle manager: unconfigured).
+    """
+
+    # Built by configure (`_build`), read by the callbacks.
+    stamps: convert.StampSequence
+    last_valid: np.ndarray
+    last_stamp: int | None
+    last_msg: bytes | None
+    parked: tuple[bytes, float] | None  # a measurement waiting for its reading
+    sub_accel: Any
+    _wd_timer: Any
 
     def __init__(self) -> None:
         super().__init__('controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
-        values = declare.declare(self, parameter_specs(), checked=NODE_SPECS)
+        self.specs = parameter_specs()
+        values = declare.declare(self, self.specs, checked=NODE_SPECS)
+        self.autostart = str(values['autostart'])
+        self.deactivate_output = str(values['deactivate_output'])
+        self.configured = False
+        self.active = False
+        self.prime = False  # the next valid measurement starts the law (activation)
+        self.held = np.zeros(2)  # what the actuator has while the law is not running [V]
+        self.last_u = np.zeros(2)
+        self.inactive_samples = 0
+        self.config_error = ''
+        self._pending: ControllerConfig | None = None
+        self._lock = threading.Lock()
+        declare.on_set_parameters(self, self._validate, NODE_SPECS)
+        # The run's time base is the measurements' (simulated time in lock-step): diagnostics
+        # and the watchdog's 0 V carry the latest measurement stamp (0 before the first).
+        self.time_base = 0
+        self.diag = Diagnostics(
+            self,
+            name=f'{self.get_fully_qualified_name()}',
+            collect=self._diagnostics,
+            stamp_ns=lambda: self.time_base,
+        )
+        # What configure adds, cleanup removes: everything beyond the node's own services.
+        self._base_entities = self._entities()
+        if self.autostart != 'unconfigured':
+            if self.trigger_configure() != SUCCESS:
+                msg = f'invalid controller parameters: {self.config_error}'
+                raise SystemExit(msg)
+            if self.autostart == 'active':
+                self.trigger_activate()
+        self.get_logger().info(f'controller ready: {self._summary()}')
+
+    def _summary(self) -> str:
+        if not self.configured:
+            return 'unconfigured, waiting for a lifecycle manager (configure)'
+        text = (
+            f'mode {self.config.mode}, {1 / self.config.loop.dt:g} Hz, '
+            f'limit +-{self.config.loop.command_limit:g} V, watchdog {self.watchdog_timeout * 1e3:g} ms'
+        )
+        return text if self.active else f'inactive (activate to command), {text}'
+
+    # -- life cycle -----------------------------------------------------------------------------
+
+    def _entities(self) -> set[Any]:
+        return {*self.publishers, *self.subscriptions, *self.timers}
+
+    def _values(self) -> dict[str, Any]:
+        """The parameters as they are now (a manager may set them before configure)."""
+        out = {}
+        for spec in self.specs:
+            value = declare.from_ros(self.get_parameter(spec.name).value)
+            out[spec.name] = (
+                [] if value is None and isinstance(spec.default, list | tuple) else value
+            )
+        return out
+
+    def _LifecycleNodeMixin__on_change_state(self, req: Any, resp: Any) -> Any:  # noqa: N802
+        """rclpy's change_state service, but a transition the current state does not have
+        (activate while unconfigured) is refused and logged: rclpy Jazzy lets its RCLError out
+        of the service callback, which ends the node."""
         try:
-            self.config = config_from_params(values)
+            return LifecycleNodeMixin._LifecycleNodeMixin__on_change_state(self, req, resp)  # type: ignore[attr-defined]
+        except Exception as exc:
+            label = self._state_machine.current_state[1]
+            self.get_logger().warning(
+                f'refused transition {req.transition.id} {req.transition.label!r} from {label}: {exc}'
+            )
+            resp.success = False
+            return resp
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        values = self._values()
+        try:
+            config = config_from_params(values)
         except ConfigError as exc:
-            msg = f'invalid controller parameters: {exc}'
-            raise SystemExit(msg) from exc
-        if reason := _node_supports(self.config):
-            msg = f'invalid controller parameters: {reason}'
-            raise SystemExit(msg)
+            return self._refuse(str(exc))
+        if reason := _node_supports(config):
+            return self._refuse(reason)
+        self._build(config, values)
+        self.configured = True
+        self.config_error = ''
+        return SUCCESS
+
+    def _refuse(self, reason: str) -> TransitionCallbackReturn:
+        self.config_error = reason
+        self.get_logger().error(f'configure failed, staying unconfigured: {reason}')
+        return FAILURE
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.tripped = False
+        self.stamps.reset()
+        self.last_stamp = None
+        self.last_msg = None
+        self.parked = None
+        self.last_valid[:] = time.monotonic()
+        # Bumpless from what the actuator holds once measurements flow (a manager activates
+        # a running loop, or re-activates). Activated before any measurement (autostart),
+        # the law starts as a fresh law does at a run's start -- as the offline engine does,
+        # so a lock-step graph still equals the engine.
+        self.prime = self.inactive_samples > 0 or self.samples > 0
+        self.active = True
+        if self.prime:
+            self.get_logger().info(
+                f'activated: the law starts at the next valid measurement, from '
+                f'{self.held[0]:+.4g}, {self.held[1]:+.4g} V'
+            )
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.prime = False
+        if self.deactivate_output == 'zero':
+            self.held = np.zeros(2)
+            self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
+        else:
+            self.held = self.last_u.copy()  # the amplifier keeps the last command
+        self.get_logger().info(
+            f'deactivated: no command from now ({self.deactivate_output}: '
+            f'{self.held[0]:+.4g}, {self.held[1]:+.4g} V)'
+        )
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.active:
+            self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
+        self._release()
+        return SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().error(f'error in a transition from {state.label}: command 0 V')
+        if self.configured:
+            self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
+        self._release()
+        return SUCCESS  # to unconfigured: a manager may configure again
+
+    def _release(self) -> None:
+        self.active = False
+        self.prime = False
+        self.configured = False
+        for entity in self._entities() - self._base_entities:
+            if entity in self.timers:
+                self.destroy_timer(entity)
+            elif entity in self.subscriptions:
+                self.destroy_subscription(entity)
+            else:
+                self.destroy_publisher(entity)
+        self.sub_accel = None
+        self._wd_timer = None
+
+    def _build(self, config: ControllerConfig, values: Mapping[str, Any]) -> None:
+        """Everything a configured controller has: the law, its topics and timers."""
+        self.config = config
+        self._pending = None
         self.watchdog_timeout = float(values['watchdog_timeout'])
         self.state_every = int(values['state_every'])
         frame = str(values['measured_frame_id'])
@@ -84,9 +255,6 @@ class ControllerNode(Node):
             ('stamp' if bool(values['lossless']) else 'latest') if sync == 'auto' else sync
         )
         self.accel_timeout = float(values['accelerometer_timeout'])
-        self._pending: ControllerConfig | None = None
-        self._lock = threading.Lock()
-        declare.on_set_parameters(self, self._validate, NODE_SPECS)
 
         reliable = bool(values['lossless'])
         self.pub_cmd = self.create_publisher(
@@ -117,10 +285,10 @@ class ControllerNode(Node):
             qos_profiles.subscriber_qos(topics.REFERENCE, lossless=reliable),
         )
         self.reliable = reliable
-        self.sub_accel: Any = None
+        self.sub_accel = None
         self.readings: dict[int, tuple[float, float] | None] = {}  # stamp -> (x, y) or invalid
         self.latest_reading: tuple[int, tuple[float, float] | None] | None = None
-        self.parked: tuple[bytes, float] | None = None  # a measurement waiting for its reading
+        self.parked = None
         self.rejected_accels = 0
         self.wrong_frame_accels = 0
         self.malformed_accels = 0
@@ -131,8 +299,8 @@ class ControllerNode(Node):
 
         self.reference = np.zeros(2)
         self.stamps = convert.StampSequence(topic=topics.MEASURED.name)
-        self.last_stamp: int | None = None
-        self.last_msg: bytes | None = None
+        self.last_stamp = None
+        self.last_msg = None
         self.samples = 0
         self.malformed = 0
         self.wrong_frame = 0
@@ -146,7 +314,7 @@ class ControllerNode(Node):
         self.fault: str | None = None
         self.compute = IntervalStats()
         self.period = IntervalStats()
-        self._wd_timer: Any = None
+        self._wd_timer = None
         self._start_watchdog_timer()
         # Whether anyone listens to the state, from the graph, polled off the hot path. Not the
         # writer's matched count: a recorder's reader can sit in the graph for a second before
@@ -157,20 +325,7 @@ class ControllerNode(Node):
         self.create_timer(
             0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        # The run's time base is the measurements' (simulated time in lock-step): diagnostics
-        # and the watchdog's 0 V carry the latest measurement stamp (0 before the first).
-        self.time_base = 0
-        self.diag = Diagnostics(
-            self,
-            name=f'{self.get_fully_qualified_name()}',
-            collect=self._diagnostics,
-            stamp_ns=lambda: self.time_base,
-        )
         self._publish_mode()
-        self.get_logger().info(
-            f'controller ready: mode {self.config.mode}, {1 / self.config.loop.dt:g} Hz, '
-            f'limit +-{self.config.loop.command_limit:g} V, watchdog {self.watchdog_timeout * 1e3:g} ms'
-        )
 
     def _poll_state_listeners(self) -> None:
         self.state_wanted = lossless.listened(self, self.pub_state, topics.CONTROLLER_STATE.name)
@@ -188,6 +343,16 @@ class ControllerNode(Node):
     # -- parameters ---------------------------------------------------------------------------
 
     def _validate(self, updates: Mapping[str, Any]) -> str | None:
+        if 'deactivate_output' in updates:
+            self.deactivate_output = str(updates['deactivate_output'])
+        if not self.configured:
+            # Each value by its own spec only: several values that must agree (a rate and
+            # its filter cutoffs) are set one by one, and configure checks them together.
+            specs = {spec.name: spec for spec in self.specs}
+            return next(
+                (r for n, v in updates.items() if n in specs and (r := check_value(specs[n], v))),
+                None,
+            )
         local = {k: v for k, v in updates.items() if k in ('watchdog_timeout', 'state_every')}
         core = core_updates(updates)
         with self._lock:
@@ -316,6 +481,9 @@ class ControllerNode(Node):
             self._on_measured(parked[0], give_up=True)
 
     def _on_measured(self, data: bytes, give_up: bool = False) -> None:
+        if not self.active:
+            self.inactive_samples += 1  # an inactive controller publishes no command
+            return
         parked = self.parked
         if parked is not None and not give_up:
             # a newer measurement: the parked one stops waiting for its reading (in order)
@@ -378,6 +546,11 @@ class ControllerNode(Node):
         else:
             try:
                 self._apply_pending()
+                if self.prime and ok_x and ok_y:
+                    # activation: continue from what the actuator has, no jump (bumpless)
+                    self.switcher.start_from(y, self.reference, self.held)
+                    self.prime = False
+                    self.get_logger().info(f'commanding from the measurement stamped {stamp} ns')
                 law = self.switcher.law
                 accel = None if reading is None else np.asarray(reading)
                 u = self.switcher.step(y, self.reference, accel=accel)
@@ -390,6 +563,7 @@ class ControllerNode(Node):
                 self.fault = str(exc)
         out = self.cmd_codec.encode(float(u[0]), float(u[1]), stamp, 'command')
         self.pub_cmd.publish(out)
+        self.last_u = u
         self.last_stamp = stamp
         self.time_base = stamp
         self.last_msg = out
@@ -419,6 +593,8 @@ class ControllerNode(Node):
         return mode if ff == 'none' else f'{mode}+{ff}'
 
     def _watchdog(self) -> None:
+        if not self.active:
+            return  # nothing is commanded: nothing to guard
         now = time.monotonic()
         last_tick, self._wd_tick = self._wd_tick, now
         if self.tripped or now - self.last_valid.min() <= self.watchdog_timeout:
@@ -442,8 +618,23 @@ class ControllerNode(Node):
         self.diag.publish()
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        state = 'active' if self.active else 'inactive' if self.configured else 'unconfigured'
+        if not self.configured:
+            values: dict[str, Any] = {'lifecycle': state, 'configure_error': self.config_error}
+            if self.config_error:
+                return ERROR, f'unconfigured: {self.config_error}', values
+            return OK, 'unconfigured: waiting for configure', values
+        if not self.active:
+            values = {
+                'lifecycle': state,
+                'mode': self.config.mode,
+                'inactive_samples': self.inactive_samples,
+                'held_output': f'{self.held[0]:.6g}, {self.held[1]:.6g}',
+            }
+            return OK, 'inactive: publishing no command', values
         st = self.switcher.law.stats
-        values: dict[str, Any] = {
+        values = {
+            'lifecycle': state,
             'mode': self.config.mode,
             'samples': self.samples,
             'watchdog': 'tripped' if self.tripped else 'ok',

@@ -21,6 +21,26 @@ __all__ = ['NODE_SPECS', 'config_from_params', 'core_specs', 'core_updates', 'pa
 
 NODE_SPECS: Final = (
     ParamSpec(
+        name='autostart',
+        default='active',
+        description=(
+            'Lifecycle state the node brings itself to at start: active (configure, then '
+            'activate), inactive (configure only: fsm-launch --no-activate), unconfigured '
+            '(a lifecycle manager drives it through the lifecycle_msgs services)'
+        ),
+        choices=('active', 'inactive', 'unconfigured'),
+        read_only=True,
+    ),
+    ParamSpec(
+        name='deactivate_output',
+        default='zero',
+        description=(
+            'What the actuator gets on deactivate: zero (one 0 V command) or hold (no further '
+            'command: the amplifier keeps the last one, and activation continues from it)'
+        ),
+        choices=('zero', 'hold'),
+    ),
+    ParamSpec(
         name='watchdog_timeout',
         default=0.2,
         description='No valid measurement for this long -> 0 V',

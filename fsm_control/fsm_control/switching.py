@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fsm_control.base import ControlLaw, NoConfig
+from fsm_control.base import ControlLaw, Handover, NoConfig
 from fsm_control.config import LoopConfig
-from fsm_control.errors import ConfigError
+from fsm_control.errors import ConfigError, ControlError
 from fsm_control.feedforward import Feedforward, FeedforwardConfig
 from fsm_control.registry import law_class, modes
 from fsm_msgs_py.paramspec import ParamSpec, flatten, replace_dotted
@@ -178,3 +178,43 @@ class ModeSwitcher:
         """Reset the active law and the feedforward."""
         self.law.reset()
         self.feedforward.reset()
+
+    def start_from(self, measured: ArrayLike, reference: ArrayLike, output: ArrayLike) -> None:
+        """Start afresh at `measured` as if `output` had been commanded so far (bumpless).
+
+        What a managed controller does on activation: the actuator holds `output` (0 V, or
+        the command it held while inactive), and the first command continues from it instead
+        of jumping to what a fresh law would command (kp * e at once). The law starts at
+        rest at the measurement (no velocity or derivative kick), its add-on at rest, and the
+        integrator takes the difference, as at a mode switch (`ControlLaw.accept`).
+        """
+        shape = self.shape
+        y = np.array(np.broadcast_to(np.asarray(measured, dtype=float), shape))
+        r = np.array(np.broadcast_to(np.asarray(reference, dtype=float), shape))
+        u = np.array(np.broadcast_to(np.asarray(output, dtype=float), shape))
+        if not (np.isfinite(y).all() and np.isfinite(r).all() and np.isfinite(u).all()):
+            msg = 'start_from needs a finite measurement, reference and output'
+            raise ControlError(msg)
+        self.reset()
+
+        def zeros() -> NDArray[np.float64]:
+            return np.zeros(shape)
+
+        self.law.accept(
+            Handover(
+                mode=self.law.mode,
+                started=True,
+                y_prev=y,
+                r_prev=r,
+                e_prev=r - y,
+                v=zeros(),
+                integ=zeros(),
+                dstate=zeros(),
+                u=u,
+                u_unsat=u.copy(),
+                c=zeros(),
+                mu=u.copy(),
+                sat=zeros(),
+                disturbance=zeros(),
+            )
+        )

@@ -35,6 +35,22 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+#: BLAS/OpenMP thread pools the numerical libraries would start (one per core).
+BLAS_THREADS_ENV = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
+
+
+def one_blas_thread() -> None:
+    """One BLAS thread unless the user chose otherwise; call before numpy is imported.
+
+    The suite's matrices are small (a loop's state space, a lane's plant): threads never pay,
+    and idle pool threads that spin compete with the control loop on a busy computer. Measured
+    on this 2-core machine: `prediction.predict` 49 ms with one thread, 125 ms with the
+    default pool.
+    """
+    for name in BLAS_THREADS_ENV:
+        os.environ.setdefault(name, '1')
+
+
 def integer(minimum: int) -> Callable[[str], int]:
     """argparse type: an integer >= `minimum` (a bad value is a usage error naming the bound)."""
 

@@ -48,6 +48,9 @@ def run_node(target: str) -> int:
         signal.signal(sig, _remember)
     module, func = target.split(':')
     try:
+        from fsm_msgs_py.commandline import one_blas_thread  # stdlib only, ~10 ms
+
+        one_blas_thread()
         # fsm-launch starts its nodes with these blocked (see launch.Graph.start): what came
         # during the interpreter's start-up is delivered now, to the handler above.
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})

@@ -61,6 +61,19 @@ def use_middleware_defaults() -> None:
     os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
 
 
+def usage(prog: str, node_factory: Callable[[], Node]) -> str:
+    """What `--help` prints: a node takes only ROS arguments."""
+    doc = (node_factory.__doc__ or '').strip().split('\n')[0]
+    return (
+        f'usage: {prog} [--ros-args [-r __ns:=/fsm] [-r FROM:=TO] [-p NAME:=VALUE] '
+        '[--params-file FILE]]\n\n'
+        f'{doc}\n\n'
+        'A ROS 2 node: its parameters are listed in docs/parameters.md (also '
+        '`fsm-ctl list NODE` while it runs). It leaves on SIGINT or SIGTERM (exit 0); '
+        'invalid parameters end it with the reason (exit 2).'
+    )
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin until SIGINT/SIGTERM or `rclpy.shutdown()`, clean up, exit 0.
 
@@ -69,6 +82,10 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     `rt.*` parameters (`fsm_runtime.realtime`), applied once it and its executor exist.
     """
     argv = list(sys.argv if args is None else args)
+    own = argv[1 : argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if '-h' in own or '--help' in own:
+        print(usage(Path(argv[0]).name, node_factory))
+        return 0
     use_middleware_defaults()
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)

@@ -216,3 +216,39 @@ def test_a_refused_rt_request_is_one_line_and_exit_2() -> None:
     assert len(lines) == 1, run.stderr
     assert 'rt.policy fifo priority 50: not permitted' in lines[0]
     assert '`ulimit -r` is 0' in lines[0]
+
+
+def test_no_activate_leaves_the_controller_inactive_until_a_manager_activates_it(
+    procs, tmp_path
+) -> None:
+    logs = tmp_path / 'logs'
+    params = tmp_path / 'p.yaml'  # 1 s of simulated time: the plant ends the run itself
+    params.write_text('/fsm/plant_sim:\n  ros__parameters:\n    duration_s: 1.0\n')
+    run = procs.start(
+        [
+            *(str(BIN / 'fsm-launch'), '--no-activate', '--params', str(params)),
+            *('--log-dir', str(logs)),
+        ],
+        name='launch',
+    )
+    _wait(lambda: _running(logs), 60, 'the run to start')
+
+    def ctl(action: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [str(BIN / 'fsm-ctl'), 'lifecycle', 'controller', action],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+
+    assert ctl('state').stdout.strip() == 'inactive'
+    time.sleep(1.0)
+    # an inactive controller commands nothing: the lock-step plant waits at sample 0
+    assert run.poll() is None
+    assert 'simulated' not in (logs / 'plant_sim.log').read_text()
+    act = ctl('activate')
+    assert act.returncode == 0, act.stderr
+    assert act.stdout.strip() == '/fsm/controller: inactive -> active'
+    assert run.wait(timeout=120) == 0, procs.output(run)
+    assert 'simulated 5000 samples (1 s): done' in (logs / 'plant_sim.log').read_text()

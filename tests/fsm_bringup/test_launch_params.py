@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -40,3 +42,31 @@ def test_bad_yaml_is_one_line_with_the_place(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r'bad.yaml: not valid YAML \(line 2, column 1\)') as exc:
         read_ros_yaml(path)
     assert '\n' not in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    ('argv', 'reason'),
+    [
+        (['fsm-launch', '--duration', '-1'], 'argument --duration: must be a finite number'),
+        (['fsm-launch', '--foxglove', '0'], 'argument --foxglove: must be >= 1, got 0'),
+        (['fsm-launch', '--stop-timeout', 'soon'], "not a number of seconds: 'soon'"),
+        (
+            ['fsm-ctl', '--timeout', 'x', 'mode', 'arc'],
+            "argument --timeout: expected a number, got 'x'",
+        ),
+        (['fsm-ctl', 'lifecycle', 'controller', 'explode'], 'invalid choice'),
+        (['fsm-demo', '--bogus'], 'unrecognized arguments: --bogus'),
+    ],
+)
+def test_bad_arguments_are_one_line_and_exit_2(argv: list[str], reason: str) -> None:
+    proc = subprocess.run(
+        [str(Path(sys.executable).parent / argv[0]), *argv[1:]],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.count('\n') == 1, proc.stderr
+    assert reason in proc.stderr
+    assert f'(see {argv[0]} --help)' in proc.stderr

@@ -204,3 +204,34 @@ def test_switch_before_the_first_sample_and_with_lanes() -> None:
     # The law starts at its first sample: no velocity kick, as if it had been created there.
     fresh = ModeSwitcher(config=ControllerConfig(mode='dob'), shape=(5, 2))
     np.testing.assert_allclose(u, fresh.step(np.full((5, 2), 1e-4)), rtol=1e-12)
+
+
+@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('held', [(0.0, 0.0), (1.5, -0.5)], ids=['from-0V', 'from-held'])
+def test_start_from_continues_the_held_output(mode, held) -> None:
+    """A managed controller's activation: at rest at y, the first command is the held output
+    plus one integrator step (PID's i dt e), not a fresh law's jump to kp e."""
+    cfg = ControllerConfig(loop=LoopConfig()).with_updates({'mode': mode})
+    y, r = np.array([50e-6, -30e-6]), np.zeros(2)
+    fresh = ModeSwitcher(config=cfg, shape=(2,)).step(y, r)
+    sw = ModeSwitcher(config=cfg, shape=(2,))
+    sw.start_from(y, r, np.asarray(held))
+    u = sw.step(y, r)
+    pid = cfg.loop.pid
+    step = pid.i * cfg.loop.dt * (r - y)
+    if mode == 'pid':
+        np.testing.assert_allclose(u, np.asarray(held) + step, rtol=1e-12, atol=1e-15)
+    if held == (0.0, 0.0):
+        # far from the fresh law's (p + i dt) e: what a start without hand-over commands
+        assert np.all(np.abs(u) < 0.5 * np.abs(fresh))
+    else:
+        # the add-ons react to the held output within a sample, but nothing jumps to 0
+        assert np.all(np.abs(u - np.asarray(held)) < 0.1 * np.abs(np.asarray(held)))
+
+
+def test_start_from_refuses_non_finite_values() -> None:
+    from fsm_control.errors import ControlError
+
+    sw = ModeSwitcher(config=ControllerConfig(loop=LoopConfig()), shape=(2,))
+    with pytest.raises(ControlError, match='finite'):
+        sw.start_from(np.array([np.nan, 0.0]), np.zeros(2), np.zeros(2))

@@ -8,6 +8,8 @@ fsm-experiment calibrate      # recompute the two calibrated knobs of paper-vibr
 fsm-experiment design         # recompute the gains from the design rules
 fsm-experiment montecarlo --variants N [--seeds S] [--uncertainty SCENARIO|FILE] [--duration S]
                           [--chunk LANES] [--cluster ADDRESS|local:N] [--json PATH] [--figure PATH]
+fsm-experiment paper-fit [--starts N] [--seed S] [--ms-max MS] [--json PATH]   # what Tables 2-3 imply
+fsm-experiment tune --mode MODE [--ms 2] [--gm DB] [--pm DEG] [--uncertainty ...] --out params.yaml
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from fsm_analysis import paper
+from fsm_analysis.cli import paper_fit_cmd, tune_cmd
 from fsm_analysis.errors import AnalysisError
 from fsm_analysis.experiment import ExperimentResult, run_experiment
 from fsm_analysis.replication import Finding, findings
@@ -488,6 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     mcp.add_argument('--json', default=None, help='write the results as JSON')
     mcp.add_argument('--figure', default=None, help='write the RMS distribution as PNG')
     mcp.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    paper_fit_cmd.add_parser(sub)
+    tune_cmd.add_parser(sub)
     return parser
 
 
@@ -521,6 +526,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _sensitivity(args)
         if args.command == 'montecarlo':
             return _montecarlo(args)
+        if args.command == 'paper-fit':
+            return paper_fit_cmd.run(args)
+        if args.command == 'tune':
+            return tune_cmd.run(args)
         return _design()
     except AnalysisError as exc:
         print(f'fsm-experiment: {exc}', file=sys.stderr)

@@ -35,11 +35,17 @@ def model_params(result: SysIdResult, *, include_alpha: bool = True) -> dict[str
     return {'plant_sim': plant, 'controller': controller}
 
 
+def ros_params_yaml(per_node: Mapping[str, Mapping[str, Any]], *, namespace: str = 'fsm') -> str:
+    """`--params-file` YAML: `/<ns>/<node>: ros__parameters: {...}` per node, flat dotted names
+    (the layout of `fsm_bringup.paramfile.to_ros_yaml`, which sits above this layer)."""
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    doc = {f'{ns}/{node}': {'ros__parameters': dict(p)} for node, p in per_node.items()}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
 def params_yaml(result: SysIdResult, *, namespace: str = 'fsm', include_alpha: bool = True) -> str:
     """ROS 2 parameter file (`--params-file`, `fsm-launch --params`) with the identified model."""
-    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
     params = model_params(result, include_alpha=include_alpha)
-    doc = {f'{ns}/{node}': {'ros__parameters': p} for node, p in params.items()}
     m = result.model
     head = [
         '# Identified by fsm-sysid: continuous-time, highest power first, den monic, V -> mrad.',
@@ -53,8 +59,7 @@ def params_yaml(result: SysIdResult, *, namespace: str = 'fsm', include_alpha: b
             f'# feedback.alpha: differential feedback for damping '
             f'{result.feedback.target_damping:g} (paper eq. 2) on the controller model.'
         )
-    body = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
-    return '\n'.join(head) + '\n' + body
+    return '\n'.join(head) + '\n' + ros_params_yaml(params, namespace=namespace)
 
 
 def _fit_dict(fit: ModelFit) -> dict[str, Any]:
