@@ -82,8 +82,11 @@ class ControllerNode(LifecycleNode):
     sub_accel: Any
     _wd_timer: Any
 
-    def __init__(self) -> None:
-        super().__init__('controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'))
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy's (parameter_overrides, context, ...), for in-process use
+        super().__init__(
+            'controller', namespace=topics.DEFAULT_NAMESPACE.strip('/'), **node_options
+        )
         self.specs = parameter_specs()
         values = declare.declare(self, self.specs, checked=NODE_SPECS)
         self.autostart = str(values['autostart'])
@@ -95,6 +98,7 @@ class ControllerNode(LifecycleNode):
         self.last_u = np.zeros(2)
         self.inactive_samples = 0
         self.config_error = ''
+        self.transition_error = ''
         self._pending: ControllerConfig | None = None
         self._lock = threading.Lock()
         declare.on_set_parameters(self, self._validate, NODE_SPECS)
@@ -154,6 +158,24 @@ class ControllerNode(LifecycleNode):
             )
             resp.success = False
             return resp
+
+    def _LifecycleNodeMixin__execute_callback(  # noqa: N802
+        self, current_state_id: int, previous_state: LifecycleState
+    ) -> TransitionCallbackReturn:
+        """rclpy's, but the reason of a transition that raised is kept and logged (rclpy
+        swallows it): ErrorProcessing then reports what went wrong."""
+        cb = self._callbacks.get(current_state_id)
+        if cb is None:
+            return SUCCESS
+        try:
+            result: TransitionCallbackReturn = cb(previous_state)
+        except Exception as exc:
+            self.transition_error = f'{type(exc).__name__}: {exc}'
+            self.get_logger().error(
+                f'transition from {previous_state.label} failed: {self.transition_error}'
+            )
+            return TransitionCallbackReturn.ERROR
+        return result
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         values = self._values()
@@ -218,10 +240,12 @@ class ControllerNode(LifecycleNode):
         return SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.get_logger().error(f'error in a transition from {state.label}: command 0 V')
+        reason = self.transition_error or 'unknown'
+        self.get_logger().error(f'error processing after {state.label}: {reason}; command 0 V')
         if self.configured:
             self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
         self._release()
+        self.config_error = f'error processing: {reason}'  # diagnostics: ERROR with it
         return SUCCESS  # to unconfigured: a manager may configure again
 
     def _release(self) -> None:

@@ -188,3 +188,42 @@ def test_a_configure_that_fails_says_why_and_stays_unconfigured(
     )
     assert started.returncode == 2
     assert 'invalid controller parameters: velocity.source' in started.stderr
+
+
+def test_an_error_in_a_transition_goes_through_error_processing_with_0_v(listener) -> None:
+    """In-process, through rclpy's real state machine: a transition callback that raises (an
+    injected fault, as an amplifier driver failing on enable would) sends 0 V, logs the reason
+    and leaves the node unconfigured, ready to be configured again."""
+    from lifecycle_msgs.msg import State
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from fsm_control.node import ControllerNode
+
+    listener.subscribe('/fsm/command', Vector3Stamped, qos_profiles.STREAM_SUB_RECORDER)
+    node = ControllerNode(parameter_overrides=[Parameter('autostart', value='unconfigured')])
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        listener.wait_for(
+            lambda: listener.node.count_publishers('/fsm/command') > 0, 30, 'the command topic'
+        )
+
+        def broken(state: Any) -> TransitionCallbackReturn:
+            msg = 'amplifier refused to enable'
+            raise RuntimeError(msg)
+
+        node._callbacks[State.TRANSITION_STATE_ACTIVATING] = broken  # the injected fault
+        assert node.trigger_activate() == TransitionCallbackReturn.ERROR
+        assert node._state_machine.current_state[1] == 'unconfigured'
+        assert not node.active
+        listener.wait_for(lambda: bool(listener.get('/fsm/command')), 30, 'the 0 V command')
+        assert vector3_to_array(listener.get('/fsm/command')[-1])[1].tolist() == [0.0, 0.0]
+        level, message, values = node._diagnostics()
+        assert level == 2  # ERROR, with the reason
+        assert 'RuntimeError: amplifier refused to enable' in message
+        assert values['lifecycle'] == 'unconfigured'
+        # and it can be configured again
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node._state_machine.current_state[1] == 'inactive'
+    finally:
+        node.destroy_node()
