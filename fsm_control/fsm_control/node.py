@@ -95,7 +95,6 @@ class ControllerNode(LifecycleNode):
         self.active = False
         self.prime = False  # the next valid measurement starts the law (activation)
         self.held = np.zeros(2)  # what the actuator has while the law is not running [V]
-        self.last_u = np.zeros(2)
         self.inactive_samples = 0
         self.config_error = ''
         self.transition_error = ''
@@ -222,7 +221,10 @@ class ControllerNode(LifecycleNode):
             self.held = np.zeros(2)
             self.pub_cmd.publish(self.cmd_codec.encode(0.0, 0.0, self.time_base))
         else:
-            self.held = self.last_u.copy()  # the amplifier keeps the last command
+            # the amplifier keeps the last command it got (0 V after a watchdog trip)
+            last = self.last_msg
+            _, ux, uy = cdr.decode_vector3_unchecked(last, 'command') if last else (0, 0.0, 0.0)
+            self.held = np.array((ux, uy))
         self.get_logger().info(
             f'deactivated: no command from now ({self.deactivate_output}: '
             f'{self.held[0]:+.4g}, {self.held[1]:+.4g} V)'
@@ -587,7 +589,6 @@ class ControllerNode(LifecycleNode):
                 self.fault = str(exc)
         out = self.cmd_codec.encode(float(u[0]), float(u[1]), stamp, 'command')
         self.pub_cmd.publish(out)
-        self.last_u = u
         self.last_stamp = stamp
         self.time_base = stamp
         self.last_msg = out
