@@ -342,15 +342,18 @@ class ControllerNode(LifecycleNode):
         self.period = IntervalStats()
         self._wd_timer = None
         self._start_watchdog_timer()
-        # Whether anyone listens to the state, from the graph, polled off the hot path. Not the
-        # writer's matched count: a recorder's reader can sit in the graph for a second before
-        # the writer has matched it, and the states of that second would never be built (the
-        # transient-local history then hands them over once the match completes).
-        self.state_wanted = False
-        self._poll_state_listeners()
-        self.create_timer(
-            0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        # Lossless: every state is built, whoever listens yet. Beside a busy process this
+        # node's graph can lag the recorder's by most of a second, and a state not built then
+        # is lost although the recorder's gate saw this writer matched; the transient-local
+        # history hands them to a reader that matches late. Otherwise only while anyone
+        # listens, from the graph (polled off the hot path): a reader sits in the graph
+        # before the writer has matched it.
+        self.state_wanted = reliable
+        if not reliable:
+            self._poll_state_listeners()
+            self.create_timer(
+                0.05, self._poll_state_listeners, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self._publish_mode()
 
     def _poll_state_listeners(self) -> None:

@@ -164,6 +164,31 @@ def test_a_reader_that_leaves_in_the_middle_of_a_run_does_not_stall_the_loop(
     assert f'simulated {n} samples' in procs.output(nodes['plant_sim'])
 
 
+def test_a_state_reader_that_matches_late_still_gets_every_state_from_sample_0(
+    tmp_path: Path, procs, listener
+) -> None:
+    """A lossless controller builds every state whoever listens yet: beside a busy process
+    its graph can show a recorder most of a second late, and the states of that second must
+    still reach the recorder (through the transient-local history)."""
+    listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
+    n = 3 * N  # inside the writer's history (fsm_msgs_py.qos.STREAM_DEPTH)
+    nodes = _start(
+        procs, _graph_params(tmp_path, 'pid', {'plant_sim': {'duration_s': n * 2e-4}}), listener
+    )
+    listener.wait_for(lambda: len(listener.get('/fsm/measured')) > 1000, 60, 'the graph to run')
+    listener.subscribe('/fsm/controller/state', JointState, LISTEN)
+    listener.wait_for(
+        lambda: nodes['plant_sim'].poll() is not None, 90, 'the plant to finish its duration'
+    )
+    assert nodes['plant_sim'].returncode == 0, procs.output(nodes['plant_sim'])
+    listener.wait_for(
+        lambda: len(listener.get('/fsm/controller/state')) >= n, 20, 'every state'
+    )
+    stamps = {time_to_ns(m.header.stamp) for m in listener.get('/fsm/controller/state')}
+    missing = [k for k in range(n) if round(k * 1e9 / 5000) not in stamps]
+    assert not missing, f'{len(missing)} states never built: {missing[:3]}..{missing[-3:]}'
+
+
 @pytest.mark.parametrize('busy', [0, 1], indirect=True, ids=['idle', 'beside-1-busy'])
 def test_mode_switch_through_fsm_ctl_is_bumpless_at_a_known_sample(
     tmp_path: Path, procs, listener, busy: int
