@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fsm_analysis import compiled
 from fsm_analysis import montecarlo as mc
 from fsm_analysis.cluster import open_backend, parse_cluster
 
@@ -71,6 +72,12 @@ def main() -> int:
         f'{lane_steps:.3g} lane-steps, chunks of {args.chunk} lanes, '
         f'{os.cpu_count()} cores, {platform.processor() or platform.machine()}'
     )
+    engine = (
+        'compiled (numba)'
+        if compiled.available() and os.environ.get('FSM_ENGINE') != 'numpy'
+        else 'numpy'
+    )
+    print(f'engine path: {engine}')
     rows: list[dict[str, Any]] = []
     ref: dict[str, Any] | None = None
     for cluster in [None, *[f'local:{w}' for w in args.workers.split(',') if w]]:
@@ -111,6 +118,7 @@ def main() -> int:
         'backends': rows,
         'margins_s_per_variant_mode': per_loop,
         'cores': os.cpu_count(),
+        'engine': engine,
     }
     if args.profile:
         text = profile(

@@ -26,6 +26,12 @@ from typing import IO
 
 import pytest
 
+from fsm_msgs_py.commandline import one_blas_thread
+
+# As every console entry does, before numpy loads: the tests then compute what the tools
+# compute, in-process and on Dask workers (one BLAS thread each) alike.
+one_blas_thread()
+
 
 def _claim_domain() -> tuple[int, IO[str]]:
     ids = list(range(10, 101))

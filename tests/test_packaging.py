@@ -112,6 +112,19 @@ def test_parameter_reference_is_current() -> None:
     )
 
 
+def test_readme_topic_table_is_current() -> None:
+    """The README's topic table (names, types, publishers, QoS) is the contract's today."""
+    from fsm_bringup.paramdoc import with_readme_table
+    from fsm_msgs_py import topics
+
+    text = (ROOT / 'README.md').read_text()
+    assert with_readme_table(text) == text, (
+        'regenerate: python -m fsm_bringup.paramdoc --readme README.md'
+    )
+    for spec in topics.ALL_TOPICS:
+        assert f'| `{spec.name}` | ' in text
+
+
 def _console_scripts() -> list[str]:
     import tomllib
 

@@ -230,6 +230,7 @@ ROSDEP = {
     'mcap': 'python3-mcap-pip',
     'rosbags': 'python3-rosbags-pip',
     'distributed': 'python3-distributed',
+    'numba': 'python3-numba',
     'foxglove': 'python3-foxglove-sdk-pip',
 }
 

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from scipy import optimize, signal
 from scipy.stats import qmc
 
+from fsm_analysis.cluster import Backend, InProcess
 from fsm_analysis.errors import ScenarioError
 from fsm_analysis.montecarlo import Uncertainty, Variant, sample_variant
 from fsm_analysis.prediction import frequency_grid, mirror_accel_psd, plant_ss
@@ -63,6 +64,10 @@ Q_ORDERS = (2, 3, 4)
 SPAN = 30.0
 #: Slack of a satisfied constraint (log units: 1e-9 of Ms, of the margin in dB or deg).
 FEASIBLE_TOL = 1e-9
+#: The search's Ms is a grid maximum, which can sit a hair below the true peak that the
+#: exact margins find (`lti.margins` refines it): the search keeps this much below the bound,
+#: so the tuned loop meets it exactly.
+MS_GRID_SLACK = 1e-4
 #: Constraint value of a plant whose closed loop is unstable (a bound missed by e^1).
 UNSTABLE = -1.0
 
@@ -327,7 +332,7 @@ class Evaluation:
 
     def constraints(self, bounds: Bounds) -> FloatArray:
         """>= 0 where a bound holds (log ratios; UNSTABLE where a loop is unstable)."""
-        parts = [np.log(bounds.ms) - np.log(self.ms)]
+        parts = [np.log(bounds.ms * (1.0 - MS_GRID_SLACK)) - np.log(self.ms)]
         if bounds.gm_db is not None:
             parts.append(np.log(np.minimum(self.gm_db, 1e3) / bounds.gm_db))
         if bounds.pm_deg is not None:
@@ -466,78 +471,132 @@ class Problem:
         )
 
 
-def _search(problem: Problem, fixed: Mapping[str, float | int]) -> tuple[Candidate, Candidate, int]:
-    """(best feasible, else least violated; least violated; evaluations) for one setting of
-    the discrete knobs."""
-    dt = problem.scenario.dt
-    design = design_values(problem.scenario.controller, problem.mode, problem.knobs)
-    names = list(problem.knobs)
-    x0 = np.array([math.log(design[n]) for n in names])
-    box = [tuple(math.log(v) for v in search_box(n, design[n], dt)) for n in names]
-    lo = np.array([b[0] for b in box])
-    hi = np.array([b[1] for b in box])
-    cache: dict[tuple[float, ...], Candidate] = {}
+@dataclass(frozen=True, kw_only=True)
+class _Space:
+    """The search space of one setting of the discrete knobs (log-scaled continuous knobs)."""
 
-    def at(x: FloatArray) -> Candidate:
-        x = np.clip(np.asarray(x, dtype=float), lo, hi)
+    problem: Problem
+    fixed: Mapping[str, float | int]
+    names: tuple[str, ...]
+    lo: FloatArray
+    hi: FloatArray
+
+    @staticmethod
+    def of(problem: Problem, fixed: Mapping[str, float | int]) -> tuple[_Space, FloatArray]:
+        """The space and the rule-based design's point in it."""
+        dt = problem.scenario.dt
+        design = design_values(problem.scenario.controller, problem.mode, problem.knobs)
+        names = tuple(problem.knobs)
+        x0 = np.array([math.log(design[n]) for n in names])
+        box = [tuple(math.log(v) for v in search_box(n, design[n], dt)) for n in names]
+        lo = np.array([b[0] for b in box])
+        hi = np.array([b[1] for b in box])
+        return _Space(problem=problem, fixed=dict(fixed), names=names, lo=lo, hi=hi), x0
+
+
+class _Evaluator:
+    """Evaluations of points of a space, each computed once."""
+
+    def __init__(self, space: _Space) -> None:
+        self.space = space
+        self.cache: dict[tuple[float, ...], Candidate] = {}
+
+    def at(self, x: FloatArray) -> Candidate:
+        sp = self.space
+        x = np.clip(np.asarray(x, dtype=float), sp.lo, sp.hi)
         key = tuple(x.tolist())
-        if key not in cache:
+        if key not in self.cache:
             values: dict[str, float | int] = {
-                n: math.exp(float(v)) for n, v in zip(names, x, strict=True)
+                n: math.exp(float(v)) for n, v in zip(sp.names, x, strict=True)
             }
-            values.update(fixed)
+            values.update(sp.fixed)
             try:
-                ev = problem.evaluate(values)
+                ev = sp.problem.evaluate(values)
             except ConfigError:  # a knob outside what the law accepts
-                n = len(problem.plants)
+                n = len(sp.problem.plants)
                 bad = np.full(n, math.inf)
                 ev = Evaluation(
                     rms=math.inf, ms=bad, stable=np.zeros(n, bool), gm_db=bad, pm_deg=bad
                 )
-            cache[key] = Candidate(values=values, evaluation=ev)
-        return cache[key]
+            self.cache[key] = Candidate(values=values, evaluation=ev)
+        return self.cache[key]
 
-    def objective(x: FloatArray) -> float:
-        rms = at(x).evaluation.rms
+    def objective(self, x: FloatArray) -> float:
+        rms = self.at(x).evaluation.rms
         return math.log(rms) if math.isfinite(rms) else 10.0
 
-    def cons(x: FloatArray) -> FloatArray:
-        return at(x).evaluation.constraints(problem.bounds)
-
-    def violation(x: FloatArray) -> float:
+    def violation(self, x: FloatArray) -> float:
         # every unstable plant counts: the least violated point has the fewest
-        return _violation(at(x).evaluation, problem.bounds)
+        return _violation(self.at(x).evaluation, self.space.problem.bounds)
 
+
+@dataclass(frozen=True, kw_only=True)
+class StartTask:
+    """One SLSQP search from one start (the unit of work of `tune` on a backend)."""
+
+    space: _Space
+    start: tuple[float, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StartResult:
+    """Where a search ended, and how many points it evaluated."""
+
+    final: tuple[float, ...]
+    evaluations: int
+
+
+def run_start(task: StartTask) -> StartResult:
+    """Run one SLSQP search (wherever the backend puts it)."""
+    ev = _Evaluator(task.space)
+    sp = task.space
+    res = optimize.minimize(
+        ev.objective,
+        np.array(task.start),
+        method='SLSQP',
+        bounds=list(zip(sp.lo, sp.hi, strict=True)),
+        constraints=[
+            {'type': 'ineq', 'fun': lambda x: ev.at(x).evaluation.constraints(sp.problem.bounds)}
+        ],
+        options={'maxiter': 60, 'ftol': 1e-9},
+    )
+    final = np.clip(res.x, sp.lo, sp.hi)
+    return StartResult(final=tuple(final.tolist()), evaluations=len(ev.cache))
+
+
+def _search(
+    problem: Problem, fixed: Mapping[str, float | int], backend: Backend
+) -> tuple[Candidate, Candidate, int]:
+    """(best feasible, else least violated; least violated; evaluations) for one setting of
+    the discrete knobs. The screening runs here; the SLSQP starts go to `backend` (the same
+    searches wherever they run, so the same result)."""
+    space, x0 = _Space.of(problem, fixed)
+    ev = _Evaluator(space)
+    lo, hi = space.lo, space.hi
     points = [x0]
     # The add-on shrunk towards plain PID (feasible whenever the PID loop is).
     if problem.mode in ('dob', 'arc'):
         points += [x0 + math.log(s) for s in (0.5, 0.25, 0.1)]
     if problem.screen:
         m = math.ceil(math.log2(problem.screen))  # Sobol' points come in powers of 2
-        sob = qmc.Sobol(d=len(names), seed=problem.seed).random_base2(m)[: problem.screen]
+        sob = qmc.Sobol(d=len(space.names), seed=problem.seed).random_base2(m)[: problem.screen]
         points += [lo + s * (hi - lo) for s in sob]
     points = [np.clip(p, lo, hi) for p in points]
-    feas = [p for p in points if violation(p) <= FEASIBLE_TOL]
-    feas.sort(key=objective)
+    feas = [p for p in points if ev.violation(p) <= FEASIBLE_TOL]
+    feas.sort(key=ev.objective)
     starts = feas[: problem.starts]
     if not starts:
-        starts = sorted(points, key=violation)[: problem.starts]
-    finals = []
-    for s in starts:
-        res = optimize.minimize(
-            objective,
-            s,
-            method='SLSQP',
-            bounds=list(zip(lo, hi, strict=True)),
-            constraints=[{'type': 'ineq', 'fun': cons}],
-            options={'maxiter': 60, 'ftol': 1e-9},
-        )
-        finals.append(np.clip(res.x, lo, hi))
-        finals.append(s)
-    ok = [p for p in finals if violation(p) <= FEASIBLE_TOL]
-    best = min(ok, key=objective) if ok else None
-    least = min(finals + points, key=violation)
-    return (at(best) if best is not None else at(least)), at(least), len(cache)
+        starts = sorted(points, key=ev.violation)[: problem.starts]
+    tasks = [StartTask(space=space, start=tuple(s.tolist())) for s in starts]
+    results = backend.map(run_start, tasks)
+    finals: list[FloatArray] = []
+    for s, r in zip(starts, results, strict=True):
+        finals += [np.array(r.final), s]
+    ok = [p for p in finals if ev.violation(p) <= FEASIBLE_TOL]
+    best = min(ok, key=ev.objective) if ok else None
+    least = min(finals + points, key=ev.violation)
+    n_eval = len(ev.cache) + sum(r.evaluations for r in results)
+    return (ev.at(best) if best is not None else ev.at(least)), ev.at(least), n_eval
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -624,8 +683,15 @@ def arc_bounds(controller: ControllerConfig) -> dict[str, float]:
     return {'arc.d_min': -lim, 'arc.d_max': lim}
 
 
-def tune(problem: Problem, *, progress: Callable[[str], None] | None = None) -> TuneResult:
-    """Minimise the predicted RMS subject to the bounds on every plant (module doc)."""
+def tune(
+    problem: Problem,
+    *,
+    progress: Callable[[str], None] | None = None,
+    backend: Backend | None = None,
+) -> TuneResult:
+    """Minimise the predicted RMS subject to the bounds on every plant (module doc); the
+    SLSQP searches run on `backend` (in-process by default, or a Dask cluster)."""
+    run_on = backend if backend is not None else InProcess()
     fixed_sets: list[dict[str, float | int]] = [{}]
     if problem.mode == 'dob':
         fixed_sets = [{'dob.q_order': q} for q in problem.q_orders]
@@ -633,7 +699,7 @@ def tune(problem: Problem, *, progress: Callable[[str], None] | None = None) -> 
     best: Candidate | None = None
     least: Candidate | None = None
     for fixed in fixed_sets:
-        found, worst, n_eval = _search(problem, fixed)
+        found, worst, n_eval = _search(problem, fixed, run_on)
         evaluations += n_eval
         if progress is not None:
             tag = ', '.join(f'{k} = {v}' for k, v in fixed.items()) or problem.mode

@@ -9,7 +9,8 @@ chunking and on any machine.
 
 A run is variants x seeds lanes (lane = variant * n_seeds + seed index, the seed picks the
 vibration and noise realization, shared by every variant: common random numbers). Lanes run
-in chunks through `engine.simulate` with one true plant per lane; the chunks go to a
+in chunks through `engine.run_lanes` with one true plant per lane (keeping only per-lane
+statistics, `LaneStats`); the chunks go to a
 `cluster.Backend` (in-process or Dask) and are the same on every backend, so the results are.
 
 Per mode it reports the fraction of variants stable in the time domain, the RMS error after
@@ -38,7 +39,7 @@ from numpy.typing import NDArray
 
 from fsm_analysis import paper
 from fsm_analysis.cluster import Backend, InProcess
-from fsm_analysis.engine import simulate, vibration_disturbance
+from fsm_analysis.engine import run_lanes, vibration_disturbance
 from fsm_analysis.errors import ScenarioError
 from fsm_analysis.experiment import URAD, with_duration
 from fsm_analysis.prediction import loop_analysis
@@ -65,7 +66,7 @@ ZETA_SPAN = (0.5, 2.0)
 #: Spreads a scenario does not define: noise and coupling +/- 20 %, latency +/- 1 sample.
 DEFAULT_SPREAD: Span = (-0.2, 0.2)
 DEFAULT_LATENCY = 1
-DEFAULT_CHUNK = 500
+DEFAULT_CHUNK = 2000
 
 
 def _span(name: str, value: object, *, above: float | None = None) -> Span:
@@ -308,6 +309,98 @@ def bounded_lanes(error: FloatArray, command: FloatArray, limit: float) -> NDArr
     return np.asarray(ok, dtype=np.bool_)
 
 
+class LaneStats:
+    """A `engine.Sink` that keeps only what a chunk reports (RMS after settling per lane
+    and axis, and the time-domain stability of each lane, as `bounded_lanes` of the whole
+    record), so a chunk of many lanes needs no trace (8 floats per lane, axis and sample)."""
+
+    def __init__(self, *, n_steps: int, n_settle: int, lanes: int, axes: int, limit: float) -> None:
+        self.n_settle = n_settle
+        self.samples = n_steps - n_settle
+        q = self.samples // 4
+        self.q = q
+        self.q3_start = n_steps - 2 * q
+        self.q4_start = n_steps - q
+        self.limit = limit
+        self.sumsq = np.zeros((lanes, axes))
+        self.q3 = np.zeros(lanes)
+        self.q4 = np.zeros(lanes)
+        self.finite = np.ones(lanes, dtype=np.bool_)
+        self.saturated = np.zeros(lanes, dtype=np.bool_)
+        self.axes = axes
+
+    def sample(
+        self,
+        k: int,
+        *,
+        reference: FloatArray,
+        measured: FloatArray,
+        command: FloatArray,
+        **_: Any,
+    ) -> None:
+        """Accumulate sample k (the samples before `n_settle` do not count)."""
+        if k < self.n_settle:
+            return
+        e = reference - measured
+        with np.errstate(over='ignore', invalid='ignore'):
+            self.sumsq += e * e
+        ok_e = np.isfinite(e)
+        self.finite &= ok_e.all(axis=1) & np.isfinite(command).all(axis=1)
+        if k >= self.q3_start:
+            e0 = np.where(ok_e, e, 0.0)
+            e2 = (e0 * e0).sum(axis=1)
+            if k >= self.q4_start:
+                self.q4 += e2
+                self.saturated |= (np.abs(command) >= self.limit * (1 - 1e-12)).any(axis=1)
+            else:
+                self.q3 += e2
+
+    def block(
+        self,
+        k0: int,
+        *,
+        reference: FloatArray,
+        measured: FloatArray,
+        command: FloatArray,
+        **_: Any,
+    ) -> None:
+        """Accumulate samples k0, k0 + 1, ... at once (the compiled engine's delivery)."""
+        start = max(0, self.n_settle - k0)
+        if start >= len(measured):
+            return
+        ks = np.arange(k0 + start, k0 + len(measured))
+        e = reference[start:] - measured[start:]
+        cmd = command[start:]
+        with np.errstate(over='ignore', invalid='ignore'):
+            self.sumsq += (e * e).sum(axis=0)
+        ok_e = np.isfinite(e)
+        self.finite &= ok_e.all(axis=(0, 2)) & np.isfinite(cmd).all(axis=(0, 2))
+        late = ks >= self.q3_start
+        if late.any():
+            e0 = np.where(ok_e[late], e[late], 0.0)
+            e2 = (e0 * e0).sum(axis=2)
+            q4 = ks[late] >= self.q4_start
+            self.q3 += e2[~q4].sum(axis=0)
+            self.q4 += e2[q4].sum(axis=0)
+            at_limit = np.abs(cmd[late][q4]) >= self.limit * (1 - 1e-12)
+            self.saturated |= at_limit.any(axis=(0, 2))
+
+    @property
+    def rms(self) -> FloatArray:
+        """RMS error after settling per lane and axis [rad] (nan/inf for a lane that blew up)."""
+        with np.errstate(over='ignore', invalid='ignore'):
+            out: FloatArray = np.sqrt(self.sumsq / self.samples)
+        return out
+
+    @property
+    def bounded(self) -> NDArray[np.bool_]:
+        """Time-domain stability of each lane (the module doc's rule)."""
+        n = max(self.q * self.axes, 1)
+        q3, q4 = np.sqrt(self.q3 / n), np.sqrt(self.q4 / n)
+        ok = self.finite & ~self.saturated & (q4 <= GROWTH * q3) & (q4 < BOUND_RAD)
+        return np.asarray(ok, dtype=np.bool_)
+
+
 def run_chunk(task: ChunkTask) -> ChunkResult:
     """Simulate one chunk (runs wherever the backend puts it)."""
     sc = task.scenario
@@ -330,18 +423,23 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
         disturbance = accel[:, cols, :] * np.array([p.coupling for p in plants])[None]
     else:
         disturbance = np.zeros((n, len(lanes), 2))
-    trace = simulate(
+    stats = LaneStats(
+        n_steps=n,
+        n_settle=sc.n_settle,
+        lanes=len(lanes),
+        axes=2,
+        limit=sc.plant.command_limit,
+    )
+    run_lanes(
         controller=replace(sc.controller, mode=task.mode),
         plant=sc.plant,
         n_steps=n,
         seeds=lane_seeds,
         disturbance=disturbance,
         lane_plants=plants,
+        sink=stats,
     )
-    err = trace.error[sc.n_settle :]
-    with np.errstate(over='ignore', invalid='ignore'):
-        rms = np.sqrt(np.mean(err**2, axis=0))
-    bounded = bounded_lanes(err, trace.command[sc.n_settle :], sc.plant.command_limit)
+    rms, bounded = stats.rms, stats.bounded
     first = [v for v in variants if v * n_seeds in lanes] if task.margins else []
     stable: list[bool] = []
     ms: list[float] = []

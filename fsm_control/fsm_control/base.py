@@ -208,6 +208,31 @@ class ControlLaw(abc.ABC):
         """The law's estimate of the input-equivalent disturbance [V] (0 if it has none)."""
         return np.zeros(self.shape)
 
+    def coefficients(self) -> dict[str, Any]:
+        """The skeleton's discrete coefficients (what `_step` computes with), for a compiled
+        copy of the recursion (`fsm_analysis.compiled`): made here, once."""
+        return {
+            'kp': self._kp,
+            'ki_dt': self._ki_dt,
+            'kd': self._kd,
+            'ad': self._ad,
+            'bd': self._bd,
+            'kt_dt': self._kt_dt,
+            'i_clamp': self._iclamp,
+            'output_clamp': self._oclamp,
+            'av': self._av,
+            'bv': self._bv,
+            'alpha': self._alpha,
+            'command_limit': self._lim,
+            'measurement_limit': self._ylim,
+            'antiwindup': self._aw,
+            'd_on_velocity': self._d_on_velocity,
+        }
+
+    def addon_coefficients(self) -> dict[str, Any]:
+        """The add-on's coefficients (`coefficients`' counterpart; none by default)."""
+        return {}
+
     # -- the interface -----------------------------------------------------------------------
 
     def reset(self) -> None:

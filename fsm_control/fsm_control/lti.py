@@ -154,24 +154,51 @@ class Margins:
 LoopGain = Callable[[FloatArray], ComplexArray]
 
 
-def _refine(fun: Callable[[float], float], lo: float, hi: float, iters: int = 60) -> float:
-    """Bisection of a sign change of `fun` on [lo, hi]."""
-    flo = fun(lo)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        fm = fun(mid)
-        if (fm > 0) == (flo > 0):
-            lo, flo = mid, fm
-        else:
-            hi = mid
+#: Points per bracket and rounds of the vectorized refinement: each round narrows every
+#: bracket 31-fold at one evaluation of the loop gain for all of them (bisection asked for
+#: one evaluation per halving, which made the margins 90 % of a Monte Carlo run's time).
+_ZOOM_POINTS = 32
+_ZOOM_ROUNDS = 5
+
+
+def _zoom_roots(
+    value: Callable[[FloatArray], FloatArray], lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """A sign change of `value` in each bracket [lo_i, hi_i] (geometric grid zoom, then the
+    secant of the last bracket); `value` maps frequencies to real numbers, vectorized."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if lo.size == 0:
+        return lo
+    t = np.linspace(0.0, 1.0, _ZOOM_POINTS)
+    rows = np.arange(lo.size)
+    for _ in range(_ZOOM_ROUNDS):
+        x = lo[:, None] * (hi / lo)[:, None] ** t[None, :]
+        v = value(x.ravel()).reshape(x.shape)
+        change = np.signbit(v[:, :-1]) != np.signbit(v[:, 1:])
+        j = np.argmax(change, axis=1)  # the first change (the ends bracket one)
+        lo, hi = x[rows, j], x[rows, j + 1]
+    vlo, vhi = value(lo), value(hi)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        root = lo - vlo * (hi - lo) / (vhi - vlo)
+    return np.where(np.isfinite(root) & (root >= lo) & (root <= hi), root, 0.5 * (lo + hi))
+
+
+def _zoom_peak(value: Callable[[FloatArray], FloatArray], lo: float, hi: float) -> float:
+    """The frequency of the largest `value` in [lo, hi] (a unimodal peak), by grid zoom."""
+    t = np.linspace(0.0, 1.0, _ZOOM_POINTS)
+    for _ in range(_ZOOM_ROUNDS):
+        x = lo * (hi / lo) ** t
+        i = int(np.argmax(value(x)))
+        lo, hi = float(x[max(i - 1, 0)]), float(x[min(i + 1, len(x) - 1)])
     return 0.5 * (lo + hi)
 
 
 def margins(loop_gain: LoopGain, dt: float, *, f_min: float = 0.01, points: int = 6000) -> Margins:
     """Gain and phase margins and the peak sensitivity of a loop gain L(f) (Hz -> complex).
 
-    Every crossover on a dense log grid up to Nyquist is refined by bisection on the exact
-    response; the smallest margins are returned (as python-control's `margin` does).
+    Every crossover on a dense log grid up to Nyquist, and the peak of 1/|1 + L|, are
+    refined on the exact response (vectorized grid zoom); the smallest margins are returned
+    (as python-control's `margin` does).
     """
     nyq = 0.5 / dt
 
@@ -182,34 +209,46 @@ def margins(loop_gain: LoopGain, dt: float, *, f_min: float = 0.01, points: int 
     h = np.asarray(loop_gain(f), dtype=complex)
     pm, f_pm = math.inf, math.nan
     sign = np.sign(np.abs(h) - 1.0)
-    for i in np.nonzero(sign[:-1] * sign[1:] < 0)[0]:
-        fc = _refine(lambda x: abs(at(x)) - 1.0, float(f[i]), float(f[i + 1]))
-        val = -at(fc)
+    idx = np.nonzero(sign[:-1] * sign[1:] < 0)[0]
+    crossings = _zoom_roots(lambda x: np.abs(loop_gain(x)) - 1.0, f[idx], f[idx + 1])
+    for fc, val in zip(crossings, -np.asarray(loop_gain(crossings), complex), strict=True):
         phase = math.degrees(math.atan2(val.imag, val.real))
         if abs(phase) < abs(pm):
-            pm, f_pm = phase, fc
+            pm, f_pm = phase, float(fc)
     gm, f_gm = math.inf, math.nan
 
     def closer(g: float) -> bool:
         return not math.isfinite(gm) or abs(math.log(g)) < abs(math.log(gm))
 
     im = np.sign(h.imag)
-    for i in np.nonzero(im[:-1] * im[1:] < 0)[0]:
-        fc = _refine(lambda x: at(x).imag, float(f[i]), float(f[i + 1]))
-        val = at(fc)
+    idx = np.nonzero(im[:-1] * im[1:] < 0)[0]
+    crossings = _zoom_roots(lambda x: np.asarray(loop_gain(x)).imag, f[idx], f[idx + 1])
+    for fc, val in zip(crossings, np.asarray(loop_gain(crossings), complex), strict=True):
         if val.real < 0 and closer(-1.0 / val.real):
-            gm, f_gm = -1.0 / val.real, fc
+            gm, f_gm = -1.0 / val.real, float(fc)
     # At Nyquist the response is real: a crossing there counts too.
     end = at(nyq)
     if end.real < 0 and abs(end.imag) < 1e-9 * max(1.0, abs(end)) and closer(-1.0 / end.real):
         gm, f_gm = -1.0 / end.real, nyq
     s = 1.0 / np.abs(1.0 + h)
     i_ms = int(np.argmax(s))
+    # The peak between the grid's neighbours of its largest point: a lightly damped loop's
+    # peak is narrower than the grid (a grid maximum understated Ms near instability).
+    f_ms = _zoom_peak(
+        lambda x: 1.0 / np.abs(1.0 + np.asarray(loop_gain(x))),
+        float(f[max(i_ms - 1, 0)]),
+        float(f[min(i_ms + 1, points - 1)]),
+    )
+    ms_val = max(float(s[i_ms]), 1.0 / abs(1.0 + at(f_ms)))
+    if ms_val > s[i_ms]:
+        s_peak, f_peak = ms_val, f_ms
+    else:
+        s_peak, f_peak = float(s[i_ms]), float(f[i_ms])
     return Margins(
         gain_margin=gm,
         phase_margin_deg=pm,
         f_phase_crossover_hz=f_gm,
         f_gain_crossover_hz=f_pm,
-        ms=float(s[i_ms]),
-        f_ms_hz=float(f[i_ms]),
+        ms=s_peak,
+        f_ms_hz=f_peak,
     )

@@ -27,6 +27,8 @@ class TopicSpec:
     unit: str
     description: str
     qos: QosKind = 'stream'
+    #: Who publishes it in a graph of this suite (or beside it), for the README's table.
+    publisher: str = ''
 
 
 MEASURED: Final = TopicSpec(
@@ -34,24 +36,28 @@ MEASURED: Final = TopicSpec(
     type='geometry_msgs/msg/Vector3Stamped',
     unit='rad',
     description='Measured mirror angle: x tip, y tilt (z unused, 0). Stamp = sample time.',
+    publisher='plant sim or a mirror driver',
 )
 REFERENCE: Final = TopicSpec(
     name='reference',
     type='geometry_msgs/msg/Vector3Stamped',
     unit='rad',
     description='Line-of-sight reference from the gimbal stack: x tip, y tilt. Default 0.',
+    publisher='gimbal stack (default 0)',
 )
 COMMAND: Final = TopicSpec(
     name='command',
     type='geometry_msgs/msg/Vector3Stamped',
     unit='V',
     description='Voice-coil voltage command: x tip, y tilt. Stamp = stamp of the measurement.',
+    publisher="controller (stamp = the measurement's)",
 )
 BASE_ACCEL: Final = TopicSpec(
     name='base_accel',
     type='geometry_msgs/msg/AccelStamped',
     unit='m/s^2, rad/s^2',
     description='Acceleration of the mirror base (after the mount): linear x -> tip, y -> tilt.',
+    publisher='vibration source',
 )
 ACCELEROMETER: Final = TopicSpec(
     name='accelerometer',
@@ -62,6 +68,7 @@ ACCELEROMETER: Final = TopicSpec(
         'and cross-axis errors): linear x, y. Stamp = the sample it comes with. The '
         'feedforward input (a gimbal IMU may stand in: sensor_msgs/Imu, by parameter).'
     ),
+    publisher='plant sim, or a gimbal IMU / accelerometer driver',
 )
 CONTROLLER_STATE: Final = TopicSpec(
     name='controller/state',
@@ -74,6 +81,7 @@ CONTROLLER_STATE: Final = TopicSpec(
         'velocity = [velocity estimate tip, tilt, 0] (rad/s), '
         'effort = [disturbance estimate tip, tilt (V, input-equivalent), 0]'
     ),
+    publisher='controller',
 )
 CONTROLLER_MODE: Final = TopicSpec(
     name='controller/mode',
@@ -81,6 +89,7 @@ CONTROLLER_MODE: Final = TopicSpec(
     unit='',
     description='Active control mode, latched (transient local); published on every change.',
     qos='latched',
+    publisher='controller',
 )
 ERROR_STATS: Final = TopicSpec(
     name='analysis/error_stats',
@@ -88,6 +97,7 @@ ERROR_STATS: Final = TopicSpec(
     unit='rad',
     description='Rolling MAX, MEAN, RMS of the error per axis: rows tip, tilt; columns max, mean, rms.',
     qos='events',
+    publisher='analysis node',
 )
 ERROR_SPECTRUM: Final = TopicSpec(
     name='analysis/error_asd',
@@ -95,6 +105,7 @@ ERROR_SPECTRUM: Final = TopicSpec(
     unit='rad/sqrt(Hz)',
     description='Welch amplitude spectral density of the error: rows frequency (Hz), tip, tilt.',
     qos='events',
+    publisher='analysis node',
 )
 CLOCK: Final = TopicSpec(
     name='/clock',
@@ -102,6 +113,7 @@ CLOCK: Final = TopicSpec(
     unit='s',
     description='Simulated time, owned by the plant simulator in lock-step mode.',
     qos='clock',
+    publisher='plant sim in lock-step',
 )
 DIAGNOSTICS: Final = TopicSpec(
     name='/diagnostics',
@@ -109,6 +121,7 @@ DIAGNOSTICS: Final = TopicSpec(
     unit='',
     description='Health of every node: loop timing, rejected inputs, saturation, mode, watchdog.',
     qos='events',
+    publisher='every node',
 )
 PARAMETER_EVENTS: Final = TopicSpec(
     name='/parameter_events',
@@ -116,6 +129,7 @@ PARAMETER_EVENTS: Final = TopicSpec(
     unit='',
     description='ROS parameter changes (mode switches appear here).',
     qos='events',
+    publisher='every node (rcl)',
 )
 
 ALL_TOPICS: Final = (

@@ -18,6 +18,7 @@ at the sample instant, v the sensor-side velocity (same latency as y).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -91,7 +92,23 @@ class LinearPlant:
 
 
 def linear_plant(config: PlantConfig, dt: float) -> LinearPlant:
-    """Build the exact period model of `config` at control period `dt`."""
+    """The exact period model of `config` at control period `dt` (read-only arrays).
+
+    Cached: a study builds the same plants again and again (each mode of a Monte Carlo run,
+    each candidate of a tuner), and a model costs several matrix exponentials (~0.8 ms).
+    """
+    return _linear_plant(config, float(dt))
+
+
+@functools.lru_cache(maxsize=16384)
+def _linear_plant(config: PlantConfig, dt: float) -> LinearPlant:
+    model = _build(config, dt)
+    for arr in (model.A, model.B, model.C, model.B_substep):
+        arr.flags.writeable = False
+    return model
+
+
+def _build(config: PlantConfig, dt: float) -> LinearPlant:
     if not (math.isfinite(dt) and dt > 0):
         msg = f'dt must be > 0 s, got {dt}'
         raise PlantError(msg)

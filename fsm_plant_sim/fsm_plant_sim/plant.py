@@ -9,12 +9,19 @@ Lanes may also be different mirrors (`lane_configs`, e.g. the plants of a Monte 
 study): each lane then has its own period model and noise level. Their state counts may
 differ; every model is padded with zero states to the largest count, which is exact (a
 padded state starts at zero, never moves and is never observed).
+
+The state is kept state-major, lanes last, shape (states, axes, lanes): one plant is then one
+matrix product over every lane and axis (a BLAS GEMM), and lanes with their own matrices are
+one contraction over contiguous lanes. numpy's stacked products of many tiny matrices cost
+about 100 ns per lane and were 70 % of the engine's time (bench/engine.py, docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,6 +35,21 @@ FloatArray = NDArray[np.float64]
 #: Stream id that separates the sensor-noise stream of a seed from its other uses.
 NOISE_STREAM = 0x6E6F6973
 _NOISE_BLOCK = 4096
+
+
+#: Lanes from which a plant draws its noise on several threads.
+_NOISE_PARALLEL_LANES = 256
+_NOISE_THREADS = max(1, min(4, os.cpu_count() or 1))
+_POOL: list[ThreadPoolExecutor] = []
+
+
+def _noise_workers(lanes: int) -> ThreadPoolExecutor | None:
+    """The shared thread pool of the noise draws, for a plant of many lanes."""
+    if lanes < _NOISE_PARALLEL_LANES or _NOISE_THREADS < 2:
+        return None
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(_NOISE_THREADS, thread_name_prefix='plant-noise'))
+    return _POOL[0]
 
 
 def noise_generator(seed: int) -> np.random.Generator:
@@ -66,11 +88,12 @@ class MirrorPlant:
         self._n_states = self.model.n_states
         self._sigma: float | FloatArray
         if lane_configs is None:
-            self._At = np.ascontiguousarray(self.model.A.T)
-            self._bu = self.model.B[:, 0].copy()
-            self._bd = self.model.B[:, 1].copy()
-            self._Bsub_t = np.ascontiguousarray(self.model.B_substep.T)
-            self._Ct = self.model.C.T
+            m = self.model
+            self._A: FloatArray = np.ascontiguousarray(m.A)
+            self._bu: FloatArray = m.B[:, 0].reshape(-1, 1, 1).copy()
+            self._bd: FloatArray = m.B[:, 1].reshape(-1, 1, 1).copy()
+            self._Bsub: FloatArray = np.ascontiguousarray(m.B_substep)
+            self._C: FloatArray = np.ascontiguousarray(m.C)
             self._sigma = config.sensor.noise_rms
         else:
             self._lanes_from(tuple(lane_configs))
@@ -106,32 +129,33 @@ class MirrorPlant:
         models = [linear_plant(c, self.dt) for c in configs]
         n = max(m.n_states for m in models)
         S = base.substeps
-        At = np.zeros((lanes, n, n))
-        bu = np.zeros((lanes, 1, n))
-        bd = np.zeros((lanes, 1, n))
-        Bsub_t = np.zeros((lanes, S, n))
-        Ct = np.zeros((lanes, n, 3))
+        # Lanes last (see the module doc): A[i, j, lane], B[i, 1, lane], ...
+        A = np.zeros((n, n, lanes))
+        bu = np.zeros((n, 1, lanes))
+        bd = np.zeros((n, 1, lanes))
+        Bsub = np.zeros((n, S, lanes))
+        C = np.zeros((3, n, lanes))
         for j, m in enumerate(models):
             k = m.n_states
-            At[j, :k, :k] = m.A.T
-            bu[j, 0, :k] = m.B[:, 0]
-            bd[j, 0, :k] = m.B[:, 1]
-            Bsub_t[j, :, :k] = m.B_substep.T
-            Ct[j, :k, :] = m.C.T
-        # (lanes, axes, n) @ (lanes, n, n) is one batched product: every lane its own matrix.
-        self._At, self._bu, self._bd, self._Bsub_t, self._Ct = At, bu, bd, Bsub_t, Ct
-        self._sigma = np.array([[c.sensor.noise_rms] for c in configs])
+            A[:k, :k, j] = m.A
+            bu[:k, 0, j] = m.B[:, 0]
+            bd[:k, 0, j] = m.B[:, 1]
+            Bsub[:k, :, j] = m.B_substep
+            C[:, :k, j] = m.C
+        self._A, self._bu, self._bd, self._Bsub, self._C = A, bu, bd, Bsub, C
+        self._sigma = np.array([c.sensor.noise_rms for c in configs])  # lanes last
         self._n_states = n
         self.lane_configs = configs
 
     def reset(self) -> None:
         """Mirror at rest, sample 0, noise streams restarted."""
         self.k = 0
-        self._x = np.zeros((*self.shape, self._n_states))
-        self._gens = [noise_generator(s) for s in self.seeds]
-        self._noise_buf = np.zeros((0, *self.shape))
+        self._x = np.zeros((self._n_states, self.shape[1], self.shape[0]))
+        # made at the first draw: a quiet plant of many lanes never pays for them
+        self._gens: list[np.random.Generator] = []
+        self._noise_buf = np.zeros((self.shape[0], 0, self.shape[1]))
         self._noise_pos = 0
-        self._ar_state = np.zeros(self.shape)
+        self._ar_state = np.zeros((self.shape[1], self.shape[0]))
         self.saturated_samples = 0
         self.applied = np.zeros(self.shape)
         self._observe()
@@ -144,19 +168,89 @@ class MirrorPlant:
             msg = f'sensor.noise_rms must be >= 0 rad, got {noise_rms}'
             raise PlantError(msg)
         self._sigma = (
-            float(noise_rms)
-            if self.lane_configs is None
-            else np.full((self.shape[0], 1), noise_rms)
+            float(noise_rms) if self.lane_configs is None else np.full(self.shape[0], noise_rms)
         )
         self._noisy = noise_rms > 0
 
+    def noise_block(self, n: int) -> FloatArray:
+        """The sensor noise of the next `n` samples, (lanes, axes, n) [rad]; empty without
+        noise. The same values as `n` steps would add (for a compiled run of the plant)."""
+        lanes, n_axes = self.shape
+        if not self._noisy:
+            return np.zeros((lanes, n_axes, 0))
+        white = np.empty((lanes, n, n_axes))
+        done = 0
+        while done < n:
+            self._refill()
+            m = min(n - done, self._noise_buf.shape[1] - self._noise_pos)
+            white[:, done : done + m] = self._noise_buf[:, self._noise_pos : self._noise_pos + m]
+            self._noise_pos += m
+            done += m
+        w = white.transpose(0, 2, 1)  # (lanes, axes, n)
+        # per lane: (lanes, 1) against a sample's (lanes, axes)
+        sigma = np.reshape(self._sigma, (-1, 1)) if np.ndim(self._sigma) else self._sigma
+        if not self._ar:
+            scale = np.reshape(sigma, (-1, 1, 1)) if np.ndim(sigma) else sigma
+            return np.ascontiguousarray(scale * w)
+        out = np.empty((lanes, n_axes, n))
+        state = self._ar_state.T  # (lanes, axes) view of the (axes, lanes) state
+        for i in range(n):  # the recursion of _next_noise, sample by sample
+            state = self._ar * state + self._ar_gain * w[..., i]
+            out[..., i] = sigma * state
+        self._ar_state = np.ascontiguousarray(state.T)
+        return out
+
+    def lane_matrices(self) -> dict[str, FloatArray]:
+        """The period model lanes last: A (n, n, lanes), bu and bd (n, lanes), C (3, n, lanes)
+        (a shared model repeated per lane), for a compiled run of the plant."""
+        lanes = self.shape[0]
+        if self.lane_configs is None:
+            n = self._A.shape[0]
+            return {
+                'A': np.ascontiguousarray(np.broadcast_to(self._A[..., None], (n, n, lanes))),
+                'bu': np.ascontiguousarray(np.broadcast_to(self._bu[:, 0], (n, lanes))),
+                'bd': np.ascontiguousarray(np.broadcast_to(self._bd[:, 0], (n, lanes))),
+                'C': np.ascontiguousarray(np.broadcast_to(self._C[..., None], (3, n, lanes))),
+            }
+        return {
+            'A': self._A,
+            'bu': np.ascontiguousarray(self._bu[:, 0]),
+            'bd': np.ascontiguousarray(self._bd[:, 0]),
+            'C': self._C,
+        }
+
+    def _refill(self) -> None:
+        """A new block of white noise once the last one is used up: (lanes, block, axes),
+        each lane's generator filling its own contiguous rows."""
+        if self._noise_pos < self._noise_buf.shape[1]:
+            return
+        n_axes = self.shape[1]
+        if not self._gens:
+            self._gens = [noise_generator(s) for s in self.seeds]
+        buf = np.empty((len(self._gens), _NOISE_BLOCK, n_axes))
+
+        def fill(lanes: range) -> None:
+            for j in lanes:
+                self._gens[j].standard_normal(out=buf[j])
+
+        workers = _noise_workers(len(self._gens))
+        if workers is None:
+            fill(range(len(self._gens)))
+        else:
+            # numpy's generators release the GIL while they draw, and each lane has its
+            # own: the same numbers, drawn on every core
+            n = len(self._gens)
+            parts = [
+                range(i * n // _NOISE_THREADS, (i + 1) * n // _NOISE_THREADS)
+                for i in range(_NOISE_THREADS)
+            ]
+            list(workers.map(fill, parts))
+        self._noise_buf = buf
+        self._noise_pos = 0
+
     def _next_noise(self) -> FloatArray:
-        if self._noise_pos >= len(self._noise_buf):
-            n_axes = self.shape[1]
-            blocks = [g.standard_normal((_NOISE_BLOCK, n_axes)) for g in self._gens]
-            self._noise_buf = np.stack(blocks, axis=1)
-            self._noise_pos = 0
-        w = self._noise_buf[self._noise_pos]
+        self._refill()
+        w = self._noise_buf[:, self._noise_pos].T  # (axes, lanes)
         self._noise_pos += 1
         if self._ar:
             self._ar_state = self._ar * self._ar_state + self._ar_gain * w
@@ -164,16 +258,39 @@ class MirrorPlant:
         out: FloatArray = self._sigma * w
         return out
 
+    def _product(self, M: FloatArray, x: FloatArray) -> FloatArray:
+        """M x for every lane and axis: x (states, axes, lanes) -> (rows, axes, lanes)."""
+        out: FloatArray
+        if self.lane_configs is None:
+            out = (M @ x.reshape(x.shape[0], -1)).reshape(-1, *x.shape[1:])
+        else:
+            out = np.einsum('ijl,jal->ial', M, x)
+        return out
+
     def _observe(self) -> None:
-        z = self._x @ self._Ct  # (lanes, axes, 3)
-        clean = z[..., 0]
-        y = clean + self._next_noise() if self._noisy else clean.copy()
+        z = self._product(self._C, self._x)  # (3, axes, lanes)
+        y = z[0] + self._next_noise() if self._noisy else z[0]
         if self._q > 0:
             y = self._q * np.round(y / self._q)
-        self.measured: FloatArray = y
-        self.measured_clean: FloatArray = clean
-        self.theta: FloatArray = z[..., 1]
-        self.velocity: FloatArray = z[..., 2]
+        # The outputs (lanes, axes), as every user of the plant has them; the ones a loop
+        # does not read are copied out when asked for.
+        self.measured: FloatArray = np.ascontiguousarray(y.T)
+        self._z = z
+
+    @property
+    def measured_clean(self) -> FloatArray:
+        """The measurement before noise and quantization [rad], (lanes, axes)."""
+        return np.ascontiguousarray(self._z[0].T)
+
+    @property
+    def theta(self) -> FloatArray:
+        """The true mirror angle [rad], (lanes, axes)."""
+        return np.ascontiguousarray(self._z[1].T)
+
+    @property
+    def velocity(self) -> FloatArray:
+        """The mirror's measured velocity channel [rad/s], (lanes, axes)."""
+        return np.ascontiguousarray(self._z[2].T)
 
     # -- the step ---------------------------------------------------------------------------
 
@@ -187,22 +304,29 @@ class MirrorPlant:
         u = np.asarray(command, dtype=float)
         if u.shape != self.shape:
             u = np.broadcast_to(u, self.shape)
-        if not np.isfinite(u).all():
-            u = np.where(np.isfinite(u), u, self.applied)
         lim = self._lim
-        sat = np.abs(u) > lim
-        if sat.any():
-            self.saturated_samples += int(sat.sum())
-            u = np.clip(u, -lim, lim)
+        # One reduction for the usual sample (finite, within the limit; NaN compares False).
+        if not np.maximum.reduce(np.abs(u), None) <= lim:
+            if not np.isfinite(u).all():
+                u = np.where(np.isfinite(u), u, self.applied)
+            sat = np.abs(u) > lim
+            if sat.any():
+                self.saturated_samples += int(sat.sum())
+                u = np.clip(u, -lim, lim)
         self.applied = u
-        x = self._x @ self._At
-        x += u[..., None] * self._bu
+        x = self._product(self._A, self._x)
+        # Lanes-last copies: a transposed view would make numpy loop over the axes innermost.
+        x += self._bu * np.ascontiguousarray(u.T)
         if disturbance is not None:
             d = np.asarray(disturbance, dtype=float)
             if d.shape == self.shape:
-                x += d[..., None] * self._bd
+                x += self._bd * np.ascontiguousarray(d.T)
             elif d.shape == (self.config.substeps, *self.shape):
-                x += np.moveaxis(d, 0, -1) @ self._Bsub_t
+                dt_ = d.transpose(0, 2, 1)  # (substeps, axes, lanes)
+                if self.lane_configs is None:
+                    x += self._product(self._Bsub, dt_)
+                else:
+                    x += np.einsum('isl,sal->ial', self._Bsub, dt_)
             else:
                 msg = (
                     f'disturbance must have shape {self.shape} or '

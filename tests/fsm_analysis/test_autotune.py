@@ -83,6 +83,30 @@ def test_tuner_finds_the_optimum_on_the_ms_bound(scenario, nominal) -> None:
 
 
 @pytest.mark.slow
+def test_tuning_on_a_local_cluster_gives_the_in_process_result(scenario) -> None:
+    """The SLSQP starts run as tasks: the same searches on 2 Dask workers as in-process."""
+    from fsm_analysis.cluster import open_backend, parse_cluster
+
+    unc = dataclasses.replace(load_uncertainty('model-error'), mode_hz=None)
+    problem = at.Problem(
+        scenario=scenario,
+        mode='pid',
+        bounds=at.Bounds(ms=2.2),
+        spectrum=at.scenario_spectrum(scenario),
+        plants=at.plant_set(scenario, unc, variants=2, sample_seed=3),
+        screen=4,
+        starts=2,
+    )
+    here = at.tune(problem)
+    with open_backend(parse_cluster('local:2')) as backend:
+        there = at.tune(problem, backend=backend)
+    assert there.values == here.values
+    assert there.tuned.predicted_rms == here.tuned.predicted_rms
+    assert there.evaluations == here.evaluations
+    assert there.tuned.worst_ms <= 2.2 * (1 + 1e-6)
+
+
+@pytest.mark.slow
 def test_worst_case_bound_holds_on_every_plant_of_the_set(scenario) -> None:
     unc = dataclasses.replace(load_uncertainty('model-error'), mode_hz=None)
     plants = at.plant_set(scenario, unc, variants=3, sample_seed=7)

@@ -13,7 +13,7 @@ import pytest
 from fsm_analysis import montecarlo as mc
 from fsm_analysis.cli.experiment import main
 from fsm_analysis.cluster import InProcess, open_backend, parse_cluster
-from fsm_analysis.engine import simulate
+from fsm_analysis.engine import run_lanes, simulate
 from fsm_analysis.errors import ClusterError, ScenarioError
 from fsm_analysis.prediction import loop_analysis
 from fsm_analysis.scenario import load_scenario
@@ -79,7 +79,34 @@ def test_a_chunk_lane_equals_a_single_lane_run_of_its_variant() -> None:
         disturbance=d,
     )
     e = tr.error[sc.n_settle :, 0]
-    assert np.array_equal(res.rms[lane], np.sqrt(np.mean(e**2, axis=0)))
+    # to rounding: the chunk's lanes each have their own matrices, the single run shares one
+    # (fsm_plant_sim.plant), and the chunk sums the squares sample by sample (LaneStats)
+    np.testing.assert_allclose(res.rms[lane], np.sqrt(np.mean(e**2, axis=0)), rtol=1e-12)
+
+
+@pytest.mark.parametrize('gain', [1.0, 40.0], ids=['stable', 'unstable'])
+def test_lane_stats_equal_the_statistics_of_the_whole_record(gain: float) -> None:
+    """The streaming sink a chunk uses gives the RMS and the stability rule of the trace."""
+    sc = mc.base_scenario(0.3)
+    ctl = replace(sc.controller, mode='pid')
+    # A 40-fold gain error makes a PID loop diverge (into the command limit).
+    plants = [sc.plant, replace(sc.plant, gain_error=gain - 1.0)]
+    d = np.random.default_rng(3).normal(0.0, 1e-3, (sc.n_steps, 2, 2))
+    kw = {'controller': ctl, 'plant': sc.plant, 'n_steps': sc.n_steps, 'seeds': [0, 1]}
+    kw['disturbance'] = d
+    tr = simulate(**kw, lane_plants=plants)
+    stats = mc.LaneStats(
+        n_steps=sc.n_steps, n_settle=sc.n_settle, lanes=2, axes=2, limit=sc.plant.command_limit
+    )
+    run_lanes(**kw, lane_plants=plants, sink=stats)
+    err, cmd = tr.error[sc.n_settle :], tr.command[sc.n_settle :]
+    want = mc.bounded_lanes(err, cmd, sc.plant.command_limit)
+    assert np.array_equal(stats.bounded, want)
+    assert bool(want[0])
+    assert bool(want[1]) == (gain == 1.0)
+    with np.errstate(over='ignore', invalid='ignore'):
+        rms = np.sqrt(np.mean(err**2, axis=0))
+    np.testing.assert_allclose(stats.rms, rms, rtol=1e-12)
 
 
 def test_same_variants_and_numbers_whatever_the_chunking() -> None:

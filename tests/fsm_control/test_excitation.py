@@ -182,7 +182,10 @@ def test_bumpless_through_the_mode_switcher(closed_loop: bool) -> None:
         reference=ref,
         schedule=[(k_in, 'excite'), (k_out, 'pid')],
     )
-    only_pid = simulate(controller=ctl, plant=plant, n_steps=n, seeds=(0,), reference=ref)
+    # the numpy path, as the scheduled run takes (the compiled one equals it to 1e-12 only)
+    only_pid = simulate(
+        controller=ctl, plant=plant, n_steps=n, seeds=(0,), reference=ref, compiled=False
+    )
     u = run.command[:, 0, :]
     assert np.all(run.mode_ids[k_in:k_out] == ExcitationLaw.mode_id)
     assert np.array_equal(u[:k_in], only_pid.command[:k_in, 0, :])

@@ -1,4 +1,4 @@
-"""Per-lane plant variants: each lane is its own mirror, exactly as a single-lane plant."""
+"""Per-lane plant variants: each lane is its own mirror, as a single-lane plant (to rounding)."""
 
 from __future__ import annotations
 
@@ -38,7 +38,10 @@ def _compare_lanes(configs: list[PlantConfig], seeds: list[int], *, substeps: bo
     for j, (cfg, seed) in enumerate(zip(configs, seeds, strict=True)):
         one = MirrorPlant(config=cfg, dt=DT, seeds=(seed,))
         want = _drive(one, u, d, [j])
-        assert np.array_equal(got[:, j], want[:, 0]), f'lane {j} differs'
+        # To rounding: a shared model is one matrix product (BLAS), lanes with their own
+        # matrices one contraction (einsum); each sums the same five products its own way.
+        diff = np.abs(got[:, j] - want[:, 0]).max()
+        assert diff <= 1e-14 * max(1.0, np.abs(want).max()), f'lane {j} differs by {diff:.3g}'
 
 
 @pytest.mark.parametrize('substeps', [False, True])
@@ -67,7 +70,9 @@ def test_lanes_with_the_same_config_equal_the_shared_model() -> None:
     d = rng.normal(0.0, 0.2, (200, 2, 2))
     shared = MirrorPlant(config=BASE, dt=DT, seeds=(0, 1))
     lanes = MirrorPlant(config=BASE, dt=DT, seeds=(0, 1), lane_configs=[BASE, BASE])
-    assert np.array_equal(_drive(shared, u, d, [0, 1]), _drive(lanes, u, d, [0, 1]))
+    want, got = _drive(shared, u, d, [0, 1]), _drive(lanes, u, d, [0, 1])
+    assert np.abs(got - want).max() <= 1e-14 * np.abs(want).max()  # to rounding (see above)
+    assert not np.array_equal(want, np.zeros_like(want))
 
 
 def test_lanes_must_share_rate_limits_and_sensor_format() -> None:

@@ -181,9 +181,7 @@ def test_a_state_reader_that_matches_late_still_gets_every_state_from_sample_0(
         lambda: nodes['plant_sim'].poll() is not None, 90, 'the plant to finish its duration'
     )
     assert nodes['plant_sim'].returncode == 0, procs.output(nodes['plant_sim'])
-    listener.wait_for(
-        lambda: len(listener.get('/fsm/controller/state')) >= n, 20, 'every state'
-    )
+    listener.wait_for(lambda: len(listener.get('/fsm/controller/state')) >= n, 20, 'every state')
     stamps = {time_to_ns(m.header.stamp) for m in listener.get('/fsm/controller/state')}
     missing = [k for k in range(n) if round(k * 1e9 / 5000) not in stamps]
     assert not missing, f'{len(missing)} states never built: {missing[:3]}..{missing[-3:]}'

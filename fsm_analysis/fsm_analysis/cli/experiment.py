@@ -379,7 +379,7 @@ def _montecarlo(args: argparse.Namespace) -> int:
         seeds=tuple(range(args.seeds)) if args.seeds else sc.seeds,
         duration_s=args.duration,
         modes=tuple(m.strip() for m in args.modes.split(',') if m.strip()),
-        chunk=args.chunk,
+        chunk=args.chunk if args.chunk is not None else mc.DEFAULT_CHUNK,
         sample_seed=args.sample_seed,
         margins=not args.no_margins,
     )
@@ -480,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     mcp.add_argument('--duration', type=float, default=2.0, help='seconds per run (default 2)')
     mcp.add_argument('--modes', default=','.join(paper.MODES), help='comma-separated modes')
-    mcp.add_argument('--chunk', type=int, default=500, help='lanes per task (default 500)')
+    mcp.add_argument('--chunk', type=int, default=None, help='lanes per task (default 2000)')
     mcp.add_argument(
         '--cluster', default=None, help='local:N (N local Dask workers) or a scheduler address'
     )

@@ -2,7 +2,8 @@
 
 fsm-experiment tune --mode MODE [--ms 2.0] [--gm DB] [--pm DEG]
                     [--uncertainty SCENARIO|FILE] [--disturbance PROFILE|BAG] [--variants N]
-                    [--scenario NAME|FILE] --out params.yaml [--json PATH]
+                    [--scenario NAME|FILE] [--cluster ADDRESS|local:N] --out params.yaml
+                    [--json PATH]
 """
 
 from __future__ import annotations
@@ -50,6 +51,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument('--duration', type=positive, default=2.0, help='seconds per check run')
     p.add_argument('--starts', type=integer(1), default=3, help='SLSQP starts per search')
     p.add_argument('--namespace', default='fsm', help='node namespace of the file')
+    p.add_argument(
+        '--cluster',
+        default=None,
+        help='local:N (N local Dask workers) or a scheduler address: the searches run there',
+    )
 
 
 def _fmt(x: float, spec: str = '.3f') -> str:
@@ -69,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from fsm_analysis import autotune as at
+    from fsm_analysis.cluster import open_backend, parse_cluster
     from fsm_analysis.errors import ScenarioError
     from fsm_analysis.experiment import URAD, run_experiment
     from fsm_analysis.montecarlo import load_uncertainty
@@ -104,9 +111,13 @@ def _run(args: argparse.Namespace) -> int:
     )
     # Progress only on a terminal: a failing run says one line on stderr, the error.
     tty = sys.stderr.isatty()
-    result = at.tune(
-        problem, progress=(lambda m: print(f'  {m}', file=sys.stderr, flush=True)) if tty else None
-    )
+    spec = parse_cluster(args.cluster) if args.cluster else None
+    with open_backend(spec) as backend:
+        result = at.tune(
+            problem,
+            progress=(lambda m: print(f'  {m}', file=sys.stderr, flush=True)) if tty else None,
+            backend=backend,
+        )
     print(
         f'Tuned {args.mode} on {sc.name}: {bounds.describe()} on {len(plants)} plants '
         f'({unc.name if unc else "nominal only"}), disturbance {spectrum.source}'

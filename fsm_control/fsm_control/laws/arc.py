@@ -127,6 +127,18 @@ class ArcLaw(ControlLaw):
     def _addon_states(self) -> list[FloatArray]:
         return [self._z, self._dhat]
 
+    def addon_coefficients(self) -> dict[str, Any]:
+        return {
+            'lam': self._lam,
+            'cz': self._cz,
+            'cmu': self._cmu,
+            'k': self._k,
+            'g_dt': self._g_dt,
+            'd_min': self._dmin,
+            'd_max': self._dmax,
+            'antiwindup_z': 1.0 if self._aw_z else 0.0,
+        }
+
     def reset(self) -> None:
         super().reset()
         self._dhat[...] = min(max(0.0, self._dmin), self._dmax)

@@ -124,6 +124,10 @@ class DobLaw(ControlLaw):
     def _addon_states(self) -> list[FloatArray]:
         return [self._f1.state, self._f2.state, self._vbuf, self._dhat]
 
+    def addon_coefficients(self) -> dict[str, Any]:
+        # the cascades normalized to a0 = 1, as SosFilter runs them
+        return {'sos1': self._f1.sos, 'sos2': self._f2.sos, 'latency': self._lat}
+
     @property
     def disturbance_estimate(self) -> FloatArray:
         return self._dhat
