@@ -13,7 +13,7 @@ FloatArray = NDArray[np.float64]
 
 # TBB (the `tbb` wheel): safe when several threads run the engine and in processes forked
 # after a run (experiment's process pool, Dask); GNU OpenMP's pool breaks a forked child.
-numba.config.THREADING_LAYER = 'safe'
+numba.config.THREADING_LAYER = 'safe'  # type: ignore[attr-defined]
 
 
 @numba.njit(cache=True, inline='always')
