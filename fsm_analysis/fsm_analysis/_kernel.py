@@ -61,6 +61,7 @@ def run_block(
     bu: FloatArray,
     bdist: FloatArray,
     cm: FloatArray,
+    lane_states: NDArray[np.int64],
     x: FloatArray,
     applied: FloatArray,
     ymeas: FloatArray,
@@ -106,8 +107,9 @@ def run_block(
     )
     n_axes = ls.shape[1]
     lanes = ls.shape[2]
-    ns = x.shape[0]
     for lane in numba.prange(lanes):
+        # the lane's own state count: the padding of a shorter model stays zero
+        ns = lane_states[lane]
         xn = np.empty(ns)
         for a in range(n_axes):
             # law state: y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat, sat, z, dhat

@@ -37,9 +37,10 @@ FloatArray = NDArray[np.float64]
 #: Samples per kernel call at most: the plant's noise is drawn between calls, and a sink gets
 #: them. With many lanes a block is shorter (`BLOCK_ELEMENTS`).
 BLOCK = 1024
-#: Lanes x axes x samples of one block's arrays: ~1 MB each, so they stay in the cache and
-#: are reused (a larger array is mapped fresh by the allocator and page-faulted every time).
-BLOCK_ELEMENTS = 1 << 17
+#: Lanes x axes x samples of one block's arrays at most (32 MB each): they are allocated once
+#: and reused (an array this size, allocated per block, is mapped fresh and page-faulted
+#: every time), and a block long enough keeps the per-call cost of the threads small.
+BLOCK_ELEMENTS = 1 << 22
 
 _MODES = {'pid': 0, 'dob': 1, 'arc': 2}
 _AW = {'none': 0, 'back_calculation': 1, 'conditional_integration': 2}
@@ -153,6 +154,7 @@ def run(
             mats['bu'],
             mats['bd'],
             mats['C'],
+            mats['states'],
             x,
             applied,
             ymeas,

@@ -372,12 +372,13 @@ class LaneStats:
         e = reference[start:] - measured[start:]
         cmd = command[start:]
         with np.errstate(over='ignore', invalid='ignore'):
-            self.sumsq += (e * e).sum(axis=0)
-        ok_e = np.isfinite(e)
-        self.finite &= ok_e.all(axis=(0, 2)) & np.isfinite(cmd).all(axis=(0, 2))
+            sq = (e * e).sum(axis=0)
+            self.sumsq += sq
+            # a non-finite sample makes its sum non-finite: one check per lane and block
+            self.finite &= np.isfinite(sq).all(axis=1) & np.isfinite(cmd.sum(axis=(0, 2)))
         late = ks >= self.q3_start
         if late.any():
-            e0 = np.where(ok_e[late], e[late], 0.0)
+            e0 = np.where(np.isfinite(e[late]), e[late], 0.0)
             e2 = (e0 * e0).sum(axis=2)
             q4 = ks[late] >= self.q4_start
             self.q3 += e2[~q4].sum(axis=0)

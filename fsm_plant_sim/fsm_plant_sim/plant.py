@@ -143,6 +143,7 @@ class MirrorPlant:
             Bsub[:k, :, j] = m.B_substep
             C[:, :k, j] = m.C
         self._A, self._bu, self._bd, self._Bsub, self._C = A, bu, bd, Bsub, C
+        self._lane_states = np.array([m.n_states for m in models], dtype=np.int64)
         self._sigma = np.array([c.sensor.noise_rms for c in configs])  # lanes last
         self._n_states = n
         self.lane_configs = configs
@@ -178,31 +179,31 @@ class MirrorPlant:
         lanes, n_axes = self.shape
         if not self._noisy:
             return np.zeros((lanes, n_axes, 0))
-        white = np.empty((lanes, n, n_axes))
+        # per lane: (lanes, 1, 1) against (lanes, axes, samples); a scalar as it is
+        scale = np.reshape(self._sigma, (-1, 1, 1)) if np.ndim(self._sigma) else self._sigma
+        lane_scale = np.reshape(self._sigma, (-1, 1)) if np.ndim(self._sigma) else self._sigma
+        out = np.empty((lanes, n_axes, n))
         done = 0
         while done < n:
             self._refill()
             m = min(n - done, self._noise_buf.shape[1] - self._noise_pos)
-            white[:, done : done + m] = self._noise_buf[:, self._noise_pos : self._noise_pos + m]
+            w = self._noise_buf[:, self._noise_pos : self._noise_pos + m].transpose(0, 2, 1)
             self._noise_pos += m
+            if self._ar:
+                state = self._ar_state.T  # (lanes, axes) view of the (axes, lanes) state
+                for i in range(m):  # the recursion of _next_noise, sample by sample
+                    state = self._ar * state + self._ar_gain * w[..., i]
+                    out[..., done + i] = lane_scale * state
+                self._ar_state = np.ascontiguousarray(state.T)
+            else:
+                np.multiply(scale, w, out=out[..., done : done + m])  # one pass: sigma w
             done += m
-        w = white.transpose(0, 2, 1)  # (lanes, axes, n)
-        # per lane: (lanes, 1) against a sample's (lanes, axes)
-        sigma = np.reshape(self._sigma, (-1, 1)) if np.ndim(self._sigma) else self._sigma
-        if not self._ar:
-            scale = np.reshape(sigma, (-1, 1, 1)) if np.ndim(sigma) else sigma
-            return np.ascontiguousarray(scale * w)
-        out = np.empty((lanes, n_axes, n))
-        state = self._ar_state.T  # (lanes, axes) view of the (axes, lanes) state
-        for i in range(n):  # the recursion of _next_noise, sample by sample
-            state = self._ar * state + self._ar_gain * w[..., i]
-            out[..., i] = sigma * state
-        self._ar_state = np.ascontiguousarray(state.T)
         return out
 
-    def lane_matrices(self) -> dict[str, FloatArray]:
+    def lane_matrices(self) -> dict[str, NDArray[np.float64] | NDArray[np.int64]]:
         """The period model lanes last: A (n, n, lanes), bu and bd (n, lanes), C (3, n, lanes)
-        (a shared model repeated per lane), for a compiled run of the plant."""
+        (a shared model repeated per lane) and each lane's own state count `states` (the
+        padding beyond it is zero), for a compiled run of the plant."""
         lanes = self.shape[0]
         if self.lane_configs is None:
             n = self._A.shape[0]
@@ -211,12 +212,14 @@ class MirrorPlant:
                 'bu': np.ascontiguousarray(np.broadcast_to(self._bu[:, 0], (n, lanes))),
                 'bd': np.ascontiguousarray(np.broadcast_to(self._bd[:, 0], (n, lanes))),
                 'C': np.ascontiguousarray(np.broadcast_to(self._C[..., None], (3, n, lanes))),
+                'states': np.full(lanes, n, dtype=np.int64),
             }
         return {
             'A': self._A,
             'bu': np.ascontiguousarray(self._bu[:, 0]),
             'bd': np.ascontiguousarray(self._bd[:, 0]),
             'C': self._C,
+            'states': self._lane_states,
         }
 
     def _refill(self) -> None:
