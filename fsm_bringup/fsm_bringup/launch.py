@@ -333,8 +333,56 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help='folder for node logs and the merged parameter file',
     )
+    p.add_argument(
+        '--nodes',
+        type=_node_list,
+        default=None,
+        metavar='NAME,...',
+        help=(
+            "start only these of the graph's nodes (plant_sim, vibration, controller, analysis, "
+            'foxglove_bridge): one part of a graph split over two computers, each started '
+            'with the same options and its own --nodes (docs/nodes.md, "Two computers")'
+        ),
+    )
     p.add_argument('--quiet', action='store_true', help='print less')
     return p
+
+
+def _node_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(',') if n.strip())
+    unknown = [n for n in names if n not in EXECUTABLES]
+    if not names or unknown:
+        msg = f'unknown node {unknown[0]!r}' if unknown else 'no node named'
+        raise argparse.ArgumentTypeError(f'{msg}; the graph has: {", ".join(EXECUTABLES)}')
+    return names
+
+
+def lockstep_rate(plant_log: str) -> tuple[int, float] | None:
+    """(samples, samples per second) of a lock-step run, from the plant's log: its start
+    marker and its last line, each with the log's own timestamp (None if either is missing)."""
+
+    def stamp(line: str) -> float | None:
+        # '[INFO] [1766051234.123456789] [fsm.plant_sim]: ...'
+        parts = line.split('[')
+        try:
+            return float(parts[2].split(']')[0])
+        except (IndexError, ValueError):
+            return None
+
+    t0 = t1 = None
+    samples = 0
+    for line in plant_log.splitlines():
+        if markers.RUN_STARTED in line:
+            t0 = stamp(line)
+        elif 'simulated ' in line and ' samples (' in line:
+            t1 = stamp(line)
+            try:
+                samples = int(line.split('simulated ')[1].split()[0])
+            except (IndexError, ValueError):
+                return None
+    if t0 is None or t1 is None or t1 <= t0 or samples <= 0:
+        return None
+    return samples, samples / (t1 - t0)
 
 
 def _seconds(text: str) -> float:
@@ -581,6 +629,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         names.insert(0, 'analysis')
     if args.foxglove is not None:
         names.insert(0, 'foxglove_bridge')
+    if args.nodes is not None:
+        absent = [n for n in args.nodes if n not in names]
+        if absent:
+            print(
+                f'fsm-launch: --nodes: {absent[0]} is not in this graph (it has: '
+                f'{", ".join(names)}; analysis needs --record, foxglove_bridge --foxglove)',
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
+        # The other computer runs the rest: every node is configured for the whole graph
+        # (its waits for readers and writers), only these start here.
+        names = [n for n in names if n in args.nodes]
     for name in names:
         graph.start(name, sim_time=lockstep and name in SIM_TIME_NODES)
     if not args.quiet:
@@ -593,8 +653,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f'  topics: /{ns}/measured /{ns}/command /{ns}/base_accel /{ns}/controller/state /clock /diagnostics'
         )
-        if args.record is not None:
+        if args.record is not None and graph.child('analysis') is not None:
             print(f'  recording: {args.record}')
+        if args.nodes is not None:
+            print('  the rest of the graph runs elsewhere (--nodes)')
         print(
             f'  switch the law: fsm-ctl --namespace /{ns} mode arc   (ros2 param set /{ns}/controller mode arc)'
         )
@@ -645,7 +707,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     if code == 0 and any(codes.values()):
         code = 1
-    if args.record is not None and state == 'running':
+    plant = graph.child('plant_sim')
+    rate = lockstep_rate(plant.output()) if plant is not None and lockstep else None
+    if rate is not None and state == 'running':
+        # the figure a lossy link shows: retransmissions slow the lock-step loop down
+        print(f'fsm-launch: lock-step rate {rate[1]:,.0f} samples/s ({rate[0]} samples)')
+    if args.record is not None and state == 'running' and graph.child('analysis') is not None:
         check = check_bag(
             args.record,
             recorder=graph.child('analysis'),

@@ -71,8 +71,11 @@ def test_a_killed_recorder_fails_the_launch_and_the_bag_says_it_was_cut(procs, t
     assert re.search(r'Status:\s+recovered: 1 of 1 files rebuilt', again.stdout), again.stdout
     with open_bag(bag) as b:
         stamps = read_vector3(b, '/fsm/measured').stamp_ns
-    assert stamps.size > 1000  # what was flushed before the kill is there, from sample 0
-    assert int(stamps.min()) == 0
+    # What was flushed before the kill is there: every sample from 0 up to the cut (how many
+    # depends on the machine's load: 814 once beside a busy process, ~2 400 when idle).
+    kept = np.unique(stamps)  # (a re-sent sample is recorded with its own stamp again)
+    assert kept.size > 100
+    assert np.array_equal(kept, np.arange(kept.size) * 200_000)
 
 
 def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tmp_path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fsm_bringup.launch import params_warnings
+from fsm_bringup.launch import lockstep_rate, main, params_warnings
 from fsm_bringup.paramfile import read_ros_yaml
 
 
@@ -56,6 +56,7 @@ def test_bad_yaml_is_one_line_with_the_place(tmp_path: Path) -> None:
         ),
         (['fsm-ctl', 'lifecycle', 'controller', 'explode'], 'invalid choice'),
         (['fsm-demo', '--bogus'], 'unrecognized arguments: --bogus'),
+        (['fsm-launch', '--nodes', 'plant,recorder'], "argument --nodes: unknown node 'plant'"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(argv: list[str], reason: str) -> None:
@@ -70,3 +71,24 @@ def test_bad_arguments_are_one_line_and_exit_2(argv: list[str], reason: str) -> 
     assert proc.stderr.count('\n') == 1, proc.stderr
     assert reason in proc.stderr
     assert f'(see {argv[0]} --help)' in proc.stderr
+
+
+def test_nodes_not_in_the_graph_are_refused_before_anything_starts(tmp_path: Path, capsys) -> None:
+    # the recorder is in the graph only with --record
+    code = main(['--nodes', 'analysis', '--log-dir', str(tmp_path), '--quiet'])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert 'analysis is not in this graph' in err
+    assert err.count('\n') == 1
+
+
+def test_the_lockstep_rate_comes_from_the_plants_own_log_times() -> None:
+    from fsm_runtime import markers
+
+    log = (
+        '[INFO] [1766050000.000000000] [fsm.plant_sim]: waiting for readers\n'
+        f'[INFO] [1766050001.250000000] [fsm.plant_sim]: {markers.RUN_STARTED} (3 readers)\n'
+        '[INFO] [1766050005.250000000] [fsm.plant_sim]: simulated 10000 samples (2 s): done\n'
+    )
+    assert lockstep_rate(log) == (10000, 10000 / 4.0)
+    assert lockstep_rate(log.splitlines()[0]) is None  # a run that never started

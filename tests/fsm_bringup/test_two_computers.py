@@ -1,7 +1,7 @@
 """The usual deployment on two computers, made here with two network namespaces.
 
 Computer A (the payload) runs the plant, the vibration source and the controller; computer B
-runs the recorder. Each namespace has its own address on a veth pair; discovery goes
+runs the recorder: each started with the same `fsm-launch` command and its own `--nodes`. Each namespace has its own address on a veth pair; discovery goes
 beyond localhost (`ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET` plus the peer as a static peer)
 and Fast DDS uses UDP only (shared memory would bypass the link: both namespaces share
 /dev/shm). The lock-step run must equal the offline engine and the bag be complete, also
@@ -12,6 +12,7 @@ reliable streams retransmit.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -26,7 +27,7 @@ import pytest
 from fsm_analysis.engine import base_motion, simulate
 from fsm_analysis.scenario import load_scenario
 from fsm_bag import open_bag, read_vector3
-from fsm_bringup.paramfile import node_params, to_ros_yaml
+from fsm_bringup.paramfile import to_ros_yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 BIN = Path(sys.executable).parent
@@ -108,44 +109,37 @@ def _env(peer: str) -> dict[str, str]:
 
 
 def _run(procs, tmp_path: Path, link, name: str) -> tuple[float, Path]:
-    """One lock-step run of N samples across the link; (samples/s, bag)."""
+    """One lock-step run of N samples across the link, started as a user does on two
+    computers: the same `fsm-launch` command on each, with its own `--nodes`; (the rate the
+    payload's launcher reports, the bag the recorder's launcher checked)."""
     a, addr_a, b, addr_b = link
     sc = load_scenario('paper-vibration')
-    per = node_params(sc, mode='arc')
-    per['plant_sim'].update(
-        {'duration_s': N * sc.dt, 'wait_for_subscribers': 2, 'disturbance_hold': 'zero'}
-    )
-    per['vibration']['wait_for_subscribers'] = 2  # the plant and the recorder
-    per['analysis'].update({'output': str(tmp_path / name), 'gate_timeout_s': 20.0})
+    user = {
+        'plant_sim': {'duration_s': N * sc.dt, 'disturbance_hold': 'zero'},
+        'analysis': {'gate_timeout_s': 20.0},
+    }
     params = tmp_path / f'{name}.yaml'
-    params.write_text(to_ros_yaml(per, 'fsm'))
+    params.write_text(to_ros_yaml(user, 'fsm'))
+    bag = tmp_path / name
 
-    def node(ns: str, peer: str, exe: str, tag: str, *extra: str):
-        argv = ['ip', 'netns', 'exec', ns, str(BIN / exe), '--ros-args', '-r', '__ns:=/fsm']
-        argv += ['--params-file', str(params), *extra]
-        return procs.start(argv, name=f'{name}-{tag}', env=_env(peer))
+    def launch(ns: str, peer: str, nodes: str):
+        argv = ['ip', 'netns', 'exec', ns, str(BIN / 'fsm-launch'), '--mode', 'arc']
+        argv += ['--params', str(params), '--record', str(bag), '--nodes', nodes]
+        argv += ['--log-dir', str(tmp_path / f'{name}-{ns}'), '--start-timeout', '120']
+        return procs.start(argv, name=f'{name}-{nodes}', env=_env(peer))
 
-    recorder = node(b, addr_a, 'fsm-analysis-node', 'recorder', '-p', 'use_sim_time:=true')
-    vibration = node(a, addr_b, 'fsm-vibration', 'vibration')
-    controller = node(a, addr_b, 'fsm-controller', 'controller')
-    plant = node(a, addr_b, 'fsm-plant-sim', 'plant')
-    plant.wait(timeout=240)
-    out = procs.output(plant)
-    assert plant.returncode == 0, out[-3000:]
-    assert f'simulated {N} samples' in out, out[-3000:]
-    started = next(
-        float(line.split('[')[2].split(']')[0])
-        for line in out.splitlines()
-        if 'graph complete' in line
-    )
-    ended = next(
-        float(line.split('[')[2].split(']')[0]) for line in out.splitlines() if 'samples (' in line
-    )
-    # the whole graph leaves: a node of this run must not answer the next run's plant
-    for proc in (vibration, controller):
-        assert procs.stop(proc, signal.SIGINT, timeout=60) == 0, procs.output(proc)[-3000:]
-    assert procs.stop(recorder, signal.SIGINT, timeout=60) == 0, procs.output(recorder)[-3000:]
-    return N / (ended - started), tmp_path / name
+    recorder = launch(b, addr_a, 'analysis')
+    payload = launch(a, addr_b, 'vibration,controller,plant_sim')
+    payload.wait(timeout=300)
+    out = procs.output(payload)
+    assert payload.returncode == 0, out[-3000:]
+    found = re.search(r'lock-step rate ([\d,]+) samples/s \((\d+) samples\)', out)
+    assert found, out[-3000:]
+    assert int(found.group(2)) == N
+    # the recorder's launcher stops on Ctrl-C, drains, and exits 0 only with a complete bag
+    assert procs.stop(recorder, signal.SIGINT, timeout=120) == 0, procs.output(recorder)[-3000:]
+    assert 'recording: ' not in procs.output(payload)  # the payload host records nothing
+    return float(found.group(1).replace(',', '')), bag
 
 
 def _engine_measured() -> np.ndarray:
@@ -187,5 +181,5 @@ def test_payload_and_recorder_on_two_computers_exact_and_complete_also_with_loss
     print(
         f'two namespaces over UDP: {clean_rate:,.0f} samples/s clean, {lossy_rate:,.0f} with 1 % '
         f'loss ({dropped} packets dropped): the retransmissions cost '
-        f'{100 * (1 - lossy_rate / clean_rate):.0f} % of the lock-step rate'
+        f'{100 * (1 - lossy_rate / clean_rate):.0f} % of the lock-step rate (as fsm-launch reports it)'
     )
