@@ -79,8 +79,8 @@ def test_a_killed_recorder_fails_the_launch_and_the_bag_says_it_was_cut(procs, t
 
 
 def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tmp_path) -> None:
-    """The recorder is stopped (SIGSTOP) for 4 s: the plant waits for it (pacing) instead of
-    letting its writer history wrap, without tripping the controller's watchdog; stopped right
+    """The recorder is stopped (SIGSTOP) until the loop waits for it (pacing) instead of
+    letting its writers' history wrap, without tripping the controller's watchdog; stopped right
     after it resumes, the launcher lets it take its backlog, and the bag is complete from
     sample 0 to the end."""
     bag, logs = tmp_path / 'bag', tmp_path / 'logs'
@@ -88,17 +88,23 @@ def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tm
         [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
     )
     _wait(lambda: _running(logs), 60, 'the run to start')
-    time.sleep(1.0)
     recorder = _pids(procs, run)['analysis']
     os.kill(recorder, signal.SIGSTOP)
-    time.sleep(4.0)
+
+    def paced() -> bool:
+        # the plant or the controller, whichever reaches its pace point first (PACE_EVERY),
+        # logs the wait once it has lasted PACE_WARN_S: however fast this machine runs
+        return any(
+            'waiting for a slow reader' in (logs / f'{n}.log').read_text(errors='replace')
+            for n in ('plant_sim', 'controller')
+        )
+
+    _wait(paced, 60, 'the loop to wait for the stopped recorder')
     os.kill(recorder, signal.SIGCONT)
     run.send_signal(signal.SIGINT)
     assert run.wait(timeout=90) == 0, procs.output(run)
     out = procs.output(run)
     assert 'killed' not in out, out
-    plant = (logs / 'plant_sim.log').read_text()
-    assert 'waiting for a slow reader' in plant, plant[-2000:]
     # The paused plant re-sent its sample while it waited: the controller saw a live plant,
     # not a dead one (a trip would reset the law in the middle of a deterministic run).
     controller = (logs / 'controller.log').read_text()
