@@ -369,17 +369,21 @@ def lockstep_rate(plant_log: str) -> tuple[int, float] | None:
         except (IndexError, ValueError):
             return None
 
-    t0 = t1 = None
-    samples = 0
+    t0 = None
+    ends: dict[str, tuple[float | None, int]] = {}
     for line in plant_log.splitlines():
         if markers.RUN_STARTED in line:
             t0 = stamp(line)
-        elif 'simulated ' in line and ' samples (' in line:
-            t1 = stamp(line)
-            try:
-                samples = int(line.split('simulated ')[1].split()[0])
-            except (IndexError, ValueError):
-                return None
+            continue
+        # the end of its duration, else its stop (Ctrl-C, fsm-launch --duration), which it
+        # also logs after the first, once its readers have acknowledged
+        for word in ('simulated ', 'plant stopped at sample '):
+            if word in line and (word != 'simulated ' or ' samples (' in line):
+                try:
+                    ends[word] = (stamp(line), int(line.split(word)[1].split()[0]))
+                except (IndexError, ValueError):
+                    return None
+    t1, samples = ends.get('simulated ') or ends.get('plant stopped at sample ') or (None, 0)
     if t0 is None or t1 is None or t1 <= t0 or samples <= 0:
         return None
     return samples, samples / (t1 - t0)

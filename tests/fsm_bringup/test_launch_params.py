@@ -91,4 +91,8 @@ def test_the_lockstep_rate_comes_from_the_plants_own_log_times() -> None:
         '[INFO] [1766050005.250000000] [fsm.plant_sim]: simulated 10000 samples (2 s): done\n'
     )
     assert lockstep_rate(log) == (10000, 10000 / 4.0)
+    later = '[INFO] [1766050009.250000000] [fsm.plant_sim]: plant stopped at sample 10000 (2 s)\n'
+    assert lockstep_rate(log + later) == (10000, 10000 / 4.0)  # the duration's end counts
+    stopped = log.replace('simulated 10000 samples (2 s): done', 'plant stopped at sample 5000')
+    assert lockstep_rate(stopped) == (5000, 5000 / 4.0)
     assert lockstep_rate(log.splitlines()[0]) is None  # a run that never started
