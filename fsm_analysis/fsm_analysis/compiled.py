@@ -52,7 +52,6 @@ def supported(
     schedule: object,
     base: object,
     disturbance: FloatArray | None,
-    plant_substeps: int,
 ) -> str | None:
     """Why this run needs the numpy path (None: the kernel runs it)."""
     if controller.mode not in _MODES:
@@ -67,7 +66,6 @@ def supported(
         return 'the velocity is measured'
     if disturbance is not None and disturbance.ndim != 3:
         return 'the disturbance has sub-steps'
-    del plant_substeps
     return None
 
 

@@ -319,20 +319,13 @@ def _compiled_path(
     schedule: object,
     base: BaseMotion | None,
     disturbance: FloatArray | None,
-    plant: PlantConfig,
 ) -> bool:
     """Whether `run_lanes` takes the compiled kernel (see its `compiled`)."""
     if wanted is False or (wanted is None and os.environ.get('FSM_ENGINE') == 'numpy'):
         return False
     from fsm_analysis import compiled as kernel
 
-    why = kernel.supported(
-        controller,
-        schedule=schedule,
-        base=base,
-        disturbance=disturbance,
-        plant_substeps=plant.substeps,
-    )
+    why = kernel.supported(controller, schedule=schedule, base=base, disturbance=disturbance)
     if why is None and not kernel.available():
         why = 'numba is not installed'
     if why is not None and wanted:
@@ -411,7 +404,7 @@ def run_lanes(
         seeds=tuple(seeds),
         lane_configs=None if lane_plants is None else tuple(lane_plants),
     )
-    if _compiled_path(compiled, controller, schedule, base, disturbance, plant):
+    if _compiled_path(compiled, controller, schedule, base, disturbance):
         from fsm_analysis import compiled as kernel
 
         kernel.run(

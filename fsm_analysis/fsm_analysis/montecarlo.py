@@ -338,22 +338,8 @@ class LaneStats:
         command: FloatArray,
         **_: Any,
     ) -> None:
-        """Accumulate sample k (the samples before `n_settle` do not count)."""
-        if k < self.n_settle:
-            return
-        e = reference - measured
-        with np.errstate(over='ignore', invalid='ignore'):
-            self.sumsq += e * e
-        ok_e = np.isfinite(e)
-        self.finite &= ok_e.all(axis=1) & np.isfinite(command).all(axis=1)
-        if k >= self.q3_start:
-            e0 = np.where(ok_e, e, 0.0)
-            e2 = (e0 * e0).sum(axis=1)
-            if k >= self.q4_start:
-                self.q4 += e2
-                self.saturated |= (np.abs(command) >= self.limit * (1 - 1e-12)).any(axis=1)
-            else:
-                self.q3 += e2
+        """Accumulate sample k (the samples before `n_settle` do not count): a block of one."""
+        self.block(k, reference=reference[None], measured=measured[None], command=command[None])
 
     def block(
         self,
