@@ -111,6 +111,17 @@ def run_block(
         # the lane's own state count: the padding of a shorter model stays zero
         ns = lane_states[lane]
         xn = np.empty(ns)
+        # the lane's model, contiguous and A transposed: the product's inner loop runs over
+        # the rows of one column (vectorized), each row summed in the order of j as before
+        at = np.empty((ns, ns))
+        for i in range(ns):
+            for j in range(ns):
+                at[j, i] = am[i, j, lane]
+        bul = bu[:ns, lane].copy()
+        bdl = bdist[:ns, lane].copy()
+        cy = cm[0, :ns, lane].copy()
+        ct = cm[1, :ns, lane].copy()
+        xl = np.empty(ns)
         for a in range(n_axes):
             # law state: y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat, sat, z, dhat
             y_prev = ls[0, a, lane]
@@ -127,11 +138,13 @@ def run_block(
             is_fresh = fresh[a, lane]
             y = ymeas[a, lane]
             appl = applied[a, lane]
+            for j in range(ns):
+                xl[j] = x[j, a, lane]
             for k in range(nb):
                 r = ref[lane, a, k]
                 theta = 0.0
                 for j in range(ns):
-                    theta += cm[1, j, lane] * x[j, a, lane]
+                    theta += ct[j] * xl[j]
                 out_meas[lane, a, k] = y
                 out_theta[lane, a, k] = theta
                 # NaN compares False: a bad input goes the guarded way (output held)
@@ -204,17 +217,21 @@ def run_block(
                 appl = uu
                 d = dist[lane, a, k] if has_dist else 0.0
                 for i in range(ns):
-                    acc = 0.0
-                    for j in range(ns):
-                        acc += am[i, j, lane] * x[j, a, lane]
-                    xn[i] = acc + bu[i, lane] * uu + bdist[i, lane] * d
-                yc = 0.0
+                    xn[i] = 0.0
                 for j in range(ns):
-                    x[j, a, lane] = xn[j]
-                    yc += cm[0, j, lane] * xn[j]
+                    xj = xl[j]
+                    for i in range(ns):
+                        xn[i] += at[j, i] * xj
+                yc = 0.0
+                for i in range(ns):
+                    xi = xn[i] + bul[i] * uu + bdl[i] * d
+                    xl[i] = xi
+                    yc += cy[i] * xi
                 y = yc + noise[lane, a, k] if noisy else yc
                 if quant > 0.0:
                     y = quant * np.rint(y / quant)
+            for j in range(ns):
+                x[j, a, lane] = xl[j]
             ls[0, a, lane] = y_prev
             ls[1, a, lane] = r_prev
             ls[2, a, lane] = e_prev
@@ -229,3 +246,50 @@ def run_block(
             fresh[a, lane] = is_fresh
             ymeas[a, lane] = y
             applied[a, lane] = appl
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def lane_stats(
+    k0: int,
+    start: int,
+    ref: FloatArray,
+    meas: FloatArray,
+    cmd: FloatArray,
+    q3_start: int,
+    q4_start: int,
+    at_limit: float,
+    sumsq: FloatArray,
+    q3: FloatArray,
+    q4: FloatArray,
+    finite: NDArray[np.bool_],
+    saturated: NDArray[np.bool_],
+) -> None:
+    """Accumulate samples `start`.. of a (lanes, axes, samples) block that begins at sample
+    k0 into `montecarlo.LaneStats`' sums, sample by sample (the same sums in any blocking)."""
+    lanes, n_axes, nb = meas.shape
+    for lane in numba.prange(lanes):
+        fin = finite[lane]
+        sat = saturated[lane]
+        s3 = q3[lane]
+        s4 = q4[lane]
+        for a in range(n_axes):
+            s = sumsq[lane, a]
+            for i in range(start, nb):
+                e = ref[lane, a, i] - meas[lane, a, i]
+                u = cmd[lane, a, i]
+                s += e * e
+                if not (math.isfinite(e) and math.isfinite(u)):
+                    fin = False
+                    continue  # a non-finite error counts 0 in the quarters, as in bounded_lanes
+                k = k0 + i
+                if k >= q4_start:
+                    s4 += e * e
+                    if abs(u) >= at_limit:
+                        sat = True
+                elif k >= q3_start:
+                    s3 += e * e
+            sumsq[lane, a] = s
+        finite[lane] = fin
+        saturated[lane] = sat
+        q3[lane] = s3
+        q4[lane] = s4

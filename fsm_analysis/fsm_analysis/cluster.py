@@ -11,6 +11,7 @@ each with this suite installed). Dask is imported only when a cluster is asked f
 from __future__ import annotations
 
 import logging
+import os
 import re
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -27,6 +28,11 @@ Done = Callable[[int, Any], None]
 _ADDRESS = re.compile(r'^(?:(?:tcp|tls|ws|wss|ucx)://)?[A-Za-z0-9_.\-]+:\d{1,5}$')
 #: Seconds to wait for a scheduler before giving up with a one-line error.
 CONNECT_TIMEOUT_S = 10.0
+#: Dask configuration of the workers of a local cluster (a remote one: the environment
+#: variable `DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False` where each worker starts).
+WORKER_CONFIG = {'distributed.worker.profile.enabled': False}
+#: Environment of a local cluster's worker processes (set before they start).
+PRE_SPAWN = 'distributed.nanny.pre-spawn-environ'
 
 
 class Backend(Protocol):
@@ -130,11 +136,17 @@ def open_backend(spec: ClusterSpec | None) -> Iterator[Backend]:
         yield InProcess()
         return
     dd = _distributed()
+    import dask
+
     Client, LocalCluster = dd.Client, dd.LocalCluster
     if spec.local_workers is not None:
         # One thread per worker: numpy work holds the GIL between small operations, and one
-        # BLAS thread per process keeps the sums in the same order as in-process.
+        # BLAS thread per process keeps the sums in the same order as in-process. No worker
+        # profiler: its 10-ms stack sampling made a Monte Carlo chunk 30-45 % slower. The
+        # compiled engine's threads share the cores out (N workers x all cores oversubscribe).
+        threads = max(1, (os.cpu_count() or 1) // spec.local_workers)
         with (
+            dask.config.set({**WORKER_CONFIG, f'{PRE_SPAWN}.NUMBA_NUM_THREADS': str(threads)}),
             LocalCluster(
                 n_workers=spec.local_workers,
                 threads_per_worker=1,

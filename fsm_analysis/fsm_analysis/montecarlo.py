@@ -350,27 +350,32 @@ class LaneStats:
         command: FloatArray,
         **_: Any,
     ) -> None:
-        """Accumulate samples k0, k0 + 1, ... at once (the compiled engine's delivery)."""
+        """Accumulate samples k0, k0 + 1, ... at once (the compiled engine's delivery), in
+        numba (`_kernel.lane_stats`): numpy's temporaries over a block cost as much as a
+        third of the engine's own time."""
+        from fsm_analysis import _kernel
+
         start = max(0, self.n_settle - k0)
         if start >= len(measured):
             return
-        ks = np.arange(k0 + start, k0 + len(measured))
-        e = reference[start:] - measured[start:]
-        cmd = command[start:]
-        with np.errstate(over='ignore', invalid='ignore'):
-            sq = (e * e).sum(axis=0)
-            self.sumsq += sq
-            # a non-finite sample makes its sum non-finite: one check per lane and block
-            self.finite &= np.isfinite(sq).all(axis=1) & np.isfinite(cmd.sum(axis=(0, 2)))
-        late = ks >= self.q3_start
-        if late.any():
-            e0 = np.where(np.isfinite(e[late]), e[late], 0.0)
-            e2 = (e0 * e0).sum(axis=2)
-            q4 = ks[late] >= self.q4_start
-            self.q3 += e2[~q4].sum(axis=0)
-            self.q4 += e2[q4].sum(axis=0)
-            at_limit = np.abs(cmd[late][q4]) >= self.limit * (1 - 1e-12)
-            self.saturated |= at_limit.any(axis=(0, 2))
+        ref, meas, cmd = (
+            np.ascontiguousarray(a.transpose(1, 2, 0)) for a in (reference, measured, command)
+        )
+        _kernel.lane_stats(
+            k0,
+            start,
+            ref,
+            meas,
+            cmd,
+            self.q3_start,
+            self.q4_start,
+            self.limit * (1 - 1e-12),
+            self.sumsq,
+            self.q3,
+            self.q4,
+            self.finite,
+            self.saturated,
+        )
 
     @property
     def rms(self) -> FloatArray:

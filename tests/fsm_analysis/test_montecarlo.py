@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -152,6 +153,13 @@ def test_stable_fraction_agrees_with_the_eigenvalues_of_each_loop() -> None:
         assert 0.0 < result.mode(mode).stable_fraction < 1.0  # the set really is wide
 
 
+def _worker_settings() -> tuple[int, bool]:
+    import dask
+    import numba
+
+    return numba.get_num_threads(), bool(dask.config.get('distributed.worker.profile.enabled'))
+
+
 @pytest.mark.slow
 def test_in_process_local_cluster_and_address_give_identical_json() -> None:
     from distributed import LocalCluster
@@ -166,6 +174,10 @@ def test_in_process_local_cluster_and_address_give_identical_json() -> None:
     with open_backend(parse_cluster('local:2')) as backend:
         assert backend.name == 'local:2'
         assert modes(backend) == ref
+        # each worker: its share of the cores for the compiled engine, no stack profiler
+        seen = backend.client.run(_worker_settings)  # type: ignore[attr-defined]
+        share = max(1, (os.cpu_count() or 1) // 2)
+        assert list(seen.values()) == [(share, False)] * 2
     with (
         LocalCluster(
             n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
