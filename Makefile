@@ -23,6 +23,7 @@ $(STAMP): pyproject.toml $(SOURCES)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	rm -rf build  # setuptools reuses build/lib: a module removed from the tree must not linger
 	$(BIN)/python -m pip install --quiet '.[dev]'
+	$(BIN)/python -m fsm_analysis.compiled  # compile the numba code into its cache once
 	touch $(STAMP)
 
 demo: $(STAMP)

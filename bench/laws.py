@@ -24,13 +24,23 @@ from typing import Any
 import numpy as np
 
 from fsm_control import LoopConfig, create, modes
+from fsm_control.registry import law_class
 
 
 def time_law(
-    mode: str, shape: tuple[int, ...], *, steps: int, repeats: int, guarded: bool = False
+    mode: str,
+    shape: tuple[int, ...],
+    *,
+    steps: int,
+    repeats: int,
+    guarded: bool = False,
+    compiled: bool = False,
 ) -> tuple[float, float]:
-    """(best, median) microseconds per `step` of `mode` on arrays of `shape`."""
+    """(best, median) microseconds per `step` of `mode` on arrays of `shape`, with the numpy
+    step or the compiled one (`ControlLaw.use_compiled`, what the controller node runs)."""
     law = create(mode, loop=LoopConfig(), shape=shape)
+    if compiled:
+        law.use_compiled()
     rng = np.random.default_rng(0)
     ys = 1e-6 * rng.standard_normal((steps, *shape))
     r = np.zeros(shape)
@@ -66,35 +76,43 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f'unknown mode(s) {", ".join(unknown)}; available: {", ".join(modes())}')
 
-    cases: list[tuple[str, tuple[int, ...], bool]] = []
+    cases: list[tuple[str, tuple[int, ...], bool, bool]] = []
     for mode in selected:
-        cases.append((mode, (2,), False))
-        cases.append((mode, (args.lanes, 2), False))
-        if args.guarded:
-            cases.append((mode, (2,), True))
-            cases.append((mode, (args.lanes, 2), True))
+        engines = (False, True) if law_class(mode).compiled else (False,)
+        for compiled in engines:
+            cases.append((mode, (2,), False, compiled))
+            cases.append((mode, (args.lanes, 2), False, compiled))
+            if args.guarded:
+                cases.append((mode, (2,), True, compiled))
+                cases.append((mode, (args.lanes, 2), True, compiled))
 
     rows: list[dict[str, Any]] = []
     print(
-        f'{"mode":<6} {"shape":<12} {"path":<8} {"best us/step":>13} {"median":>9} {"ns/elem":>9}'
+        f'{"mode":<6} {"shape":<12} {"step":<9} {"path":<8} {"best us/step":>13} '
+        f'{"median":>9} {"ns/elem":>9}'
     )
-    for mode, shape, guarded in cases:
+    for mode, shape, guarded, compiled in cases:
         best, median = time_law(
-            mode, shape, steps=args.steps, repeats=args.repeats, guarded=guarded
+            mode, shape, steps=args.steps, repeats=args.repeats, guarded=guarded, compiled=compiled
         )
         n = int(np.prod(shape))
         path = 'guarded' if guarded else 'linear'
+        engine = 'compiled' if compiled else 'numpy'
         rows.append(
             {
                 'mode': mode,
                 'shape': list(shape),
+                'step': engine,
                 'path': path,
                 'us_per_step': best,
                 'us_per_step_median': median,
                 'ns_per_element': best * 1e3 / n,
             }
         )
-        print(f'{mode:<6} {shape!s:<12} {path:<8} {best:13.2f} {median:9.2f} {best * 1e3 / n:9.2f}')
+        print(
+            f'{mode:<6} {shape!s:<12} {engine:<9} {path:<8} {best:13.2f} {median:9.2f} '
+            f'{best * 1e3 / n:9.2f}'
+        )
     if args.json is not None:
         meta = {
             'python': sys.version.split()[0],

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
@@ -76,9 +77,10 @@ def _time_to_line(argv: list[str], pattern: re.Pattern[str], env: dict[str, str]
     return found
 
 
-def measure(name: str, starts: int, domain: int) -> list[float]:
-    """`starts` start-up times of node `name` (or 'graph')."""
+def measure(name: str, starts: int, domain: int, ros_args: Sequence[str] = ()) -> list[float]:
+    """`starts` start-up times of node `name` (or 'graph'), with `ros_args` (NAME:=VALUE)."""
     env = _env(domain)
+    extra = ['--ros-args', *(a for kv in ros_args for a in ('-p', kv))] if ros_args else []
     out = []
     for i in range(starts):
         if name == 'graph':
@@ -86,7 +88,7 @@ def measure(name: str, starts: int, domain: int) -> list[float]:
             argv = [str(BIN / 'fsm-launch'), '--duration', '0', '--log-dir', str(logs)]
             out.append(_time_to_line(argv, RUNNING, env))
         else:
-            out.append(_time_to_line([str(BIN / NODES[name])], READY, env))
+            out.append(_time_to_line([str(BIN / NODES[name]), *extra], READY, env))
         print(f'    {name:10s} start {i + 1:2d}: {out[-1]:.2f} s', flush=True)
     return out
 
@@ -97,6 +99,12 @@ def main() -> int:
     p.add_argument('--busy', default='0,1,2', help='comma-separated busy-process counts')
     p.add_argument('--nodes', nargs='*', default=[*NODES, 'graph'])
     p.add_argument('--json', type=Path, default=None)
+    p.add_argument(
+        '--param',
+        action='append',
+        default=[],
+        help='NAME:=VALUE given to each node (e.g. law_engine:=numpy)',
+    )
     args = p.parse_args()
     loads = [int(b) for b in args.busy.split(',')]
     domain = 90 + os.getpid() % 10
@@ -107,7 +115,7 @@ def main() -> int:
             time.sleep(0.5)
             print(f'{load} busy process(es):', flush=True)
             for name in args.nodes:
-                times = measure(name, args.starts, domain)
+                times = measure(name, args.starts, domain, args.param if name != 'graph' else ())
                 results.setdefault(name, {})[str(load)] = {
                     'median_s': statistics.median(times),
                     'max_s': max(times),

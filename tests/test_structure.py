@@ -229,6 +229,7 @@ ROSDEP = {
     'lz4': 'python3-lz4',
     'mcap': 'python3-mcap-pip',
     'rosbags': 'python3-rosbags-pip',
+    'dask': 'python3-dask',
     'distributed': 'python3-distributed',
     'numba': 'python3-numba',
     'foxglove': 'python3-foxglove-sdk-pip',

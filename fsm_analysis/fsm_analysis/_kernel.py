@@ -9,36 +9,139 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+# the law's step, inlined (its module also sets numba's threading layer to TBB)
+from fsm_control.kernel import law_sample
+
 FloatArray = NDArray[np.float64]
 
-# TBB (the `tbb` wheel): safe when several threads run the engine and in processes forked
-# after a run (experiment's process pool, Dask); GNU OpenMP's pool breaks a forked child.
-numba.config.THREADING_LAYER = 'safe'  # type: ignore[attr-defined]
 
-
-@numba.njit(cache=True, inline='always')
-def _sos_step(sos: FloatArray, st: FloatArray, a: int, lane: int, x: float) -> float:
-    """One sample of a biquad cascade (`fsm_control.blocks.SosFilter.step`, same order)."""
-    for i in range(sos.shape[0]):
-        b0, b1, b2, a1, a2 = sos[i, 0], sos[i, 1], sos[i, 2], sos[i, 4], sos[i, 5]
-        o = x * b0 + st[i, 0, a, lane]
-        st[i, 0, a, lane] = x * b1 - o * a1 + st[i, 1, a, lane]
-        st[i, 1, a, lane] = x * b2 - o * a2
-        x = o
-    return x
-
-
-@numba.njit(cache=True, inline='always')
-def _sos_steady(sos: FloatArray, st: FloatArray, a: int, lane: int, x: float) -> float:
-    """The cascade at its steady state for a constant `x` (`SosFilter.set_steady`)."""
-    for i in range(sos.shape[0]):
-        b0, b1, b2, a1, a2 = sos[i, 0], sos[i, 1], sos[i, 2], sos[i, 4], sos[i, 5]
-        g = (b0 + b1 + b2) / (1.0 + a1 + a2)
-        o = g * x
-        st[i, 1, a, lane] = b2 * x - a2 * o
-        st[i, 0, a, lane] = b1 * x - a1 * o + st[i, 1, a, lane]
-        x = o
-    return x
+@numba.njit(cache=True, nogil=True)
+def _lane(
+    lane: int,
+    nb: int,
+    mode: int,
+    aw: int,
+    d_on_v: bool,
+    p: FloatArray,
+    arc: FloatArray,
+    sos1: FloatArray,
+    sos2: FloatArray,
+    lat: int,
+    ls: FloatArray,
+    fresh: NDArray[np.bool_],
+    f1: FloatArray,
+    f2: FloatArray,
+    vbuf: FloatArray,
+    am: FloatArray,
+    bu: FloatArray,
+    bdist: FloatArray,
+    cm: FloatArray,
+    lane_states: NDArray[np.int64],
+    x: FloatArray,
+    applied: FloatArray,
+    ymeas: FloatArray,
+    plim: float,
+    quant: float,
+    noise: FloatArray,
+    noisy: bool,
+    ref: FloatArray,
+    dist: FloatArray,
+    has_dist: bool,
+    out_meas: FloatArray,
+    out_theta: FloatArray,
+    out_cmd: FloatArray,
+    out_est: FloatArray,
+) -> None:
+    """`nb` samples of both axes of one lane (run_block's body: a function of its own, so
+    that the law's step inlines into it; numba's parfor analysis of a prange body trips on
+    the inlined state tuple)."""
+    n_axes = ls.shape[1]
+    # the coefficients as tuples: in registers for the whole block (law_sample)
+    pt = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12])
+    at8 = (arc[0], arc[1], arc[2], arc[3], arc[4], arc[5], arc[6], arc[7])
+    # the lane's own state count: the padding of a shorter model stays zero
+    ns = lane_states[lane]
+    xn = np.empty(ns)
+    # the lane's model, contiguous and A transposed: the product's inner loop runs over
+    # the rows of one column (vectorized), each row summed in the order of j as before
+    at = np.empty((ns, ns))
+    for i in range(ns):
+        for j in range(ns):
+            at[j, i] = am[i, j, lane]
+    bul = bu[:ns, lane].copy()
+    bdl = bdist[:ns, lane].copy()
+    cy = cm[0, :ns, lane].copy()
+    ct = cm[1, :ns, lane].copy()
+    xl = np.empty(ns)
+    for a in range(n_axes):
+        # law state: y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat, sat, z, dhat
+        y_prev = ls[0, a, lane]
+        r_prev = ls[1, a, lane]
+        e_prev = ls[2, a, lane]
+        v = ls[3, a, lane]
+        integ = ls[4, a, lane]
+        ds = ls[5, a, lane]
+        u = ls[6, a, lane]
+        u_unsat = ls[7, a, lane]
+        sat = ls[8, a, lane]
+        z = ls[9, a, lane]
+        dhat = ls[10, a, lane]
+        is_fresh = fresh[a, lane]
+        y = ymeas[a, lane]
+        appl = applied[a, lane]
+        for j in range(ns):
+            xl[j] = x[j, a, lane]
+        for k in range(nb):
+            r = ref[lane, a, k]
+            theta = 0.0
+            for j in range(ns):
+                theta += ct[j] * xl[j]
+            out_meas[lane, a, k] = y
+            out_theta[lane, a, k] = theta
+            st, is_fresh, _, _ = law_sample(
+                mode, aw, d_on_v, pt, at8, sos1, sos2, lat, f1, f2, vbuf, a, lane,
+                (y_prev, r_prev, e_prev, v, integ, ds, u, u_unsat, sat, z, dhat, 0.0, 0.0, 0.0),
+                is_fresh, y, r, 0.0, False,
+            )  # fmt: skip
+            y_prev, r_prev, e_prev, v, integ, ds, u, u_unsat, sat, z, dhat, _, _, _ = st
+            out_cmd[lane, a, k] = u
+            out_est[lane, a, k] = dhat if mode != 0 else 0.0
+            # the plant: the actuator holds a non-finite command and clips at its limit
+            uu = u if math.isfinite(u) else appl
+            if abs(uu) > plim:
+                uu = plim if uu > 0.0 else -plim
+            appl = uu
+            d = dist[lane, a, k] if has_dist else 0.0
+            for i in range(ns):
+                xn[i] = 0.0
+            for j in range(ns):
+                xj = xl[j]
+                for i in range(ns):
+                    xn[i] += at[j, i] * xj
+            yc = 0.0
+            for i in range(ns):
+                xi = xn[i] + bul[i] * uu + bdl[i] * d
+                xl[i] = xi
+                yc += cy[i] * xi
+            y = yc + noise[lane, a, k] if noisy else yc
+            if quant > 0.0:
+                y = quant * np.rint(y / quant)
+        for j in range(ns):
+            x[j, a, lane] = xl[j]
+        ls[0, a, lane] = y_prev
+        ls[1, a, lane] = r_prev
+        ls[2, a, lane] = e_prev
+        ls[3, a, lane] = v
+        ls[4, a, lane] = integ
+        ls[5, a, lane] = ds
+        ls[6, a, lane] = u
+        ls[7, a, lane] = u_unsat
+        ls[8, a, lane] = sat
+        ls[9, a, lane] = z
+        ls[10, a, lane] = dhat
+        fresh[a, lane] = is_fresh
+        ymeas[a, lane] = y
+        applied[a, lane] = appl
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
@@ -80,172 +183,43 @@ def run_block(
     """`nb` samples of every lane and axis. States lanes last, (..., axes, lanes), updated
     in place; the per-sample inputs and outputs (lanes, axes, nb): each element's samples
     contiguous, since an element runs all its samples before the next element."""
-    kp, ki_dt, kd, ad, bd, kt_dt, iclamp, oclamp, av, bv, alpha, lim, ylim = (
-        p[0],
-        p[1],
-        p[2],
-        p[3],
-        p[4],
-        p[5],
-        p[6],
-        p[7],
-        p[8],
-        p[9],
-        p[10],
-        p[11],
-        p[12],
-    )
-    lam, cz, cmu, karc, g_dt, dmin, dmax, aw_z = (
-        arc[0],
-        arc[1],
-        arc[2],
-        arc[3],
-        arc[4],
-        arc[5],
-        arc[6],
-        arc[7],
-    )
-    n_axes = ls.shape[1]
-    lanes = ls.shape[2]
-    for lane in numba.prange(lanes):
-        # the lane's own state count: the padding of a shorter model stays zero
-        ns = lane_states[lane]
-        xn = np.empty(ns)
-        # the lane's model, contiguous and A transposed: the product's inner loop runs over
-        # the rows of one column (vectorized), each row summed in the order of j as before
-        at = np.empty((ns, ns))
-        for i in range(ns):
-            for j in range(ns):
-                at[j, i] = am[i, j, lane]
-        bul = bu[:ns, lane].copy()
-        bdl = bdist[:ns, lane].copy()
-        cy = cm[0, :ns, lane].copy()
-        ct = cm[1, :ns, lane].copy()
-        xl = np.empty(ns)
-        for a in range(n_axes):
-            # law state: y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat, sat, z, dhat
-            y_prev = ls[0, a, lane]
-            r_prev = ls[1, a, lane]
-            e_prev = ls[2, a, lane]
-            v = ls[3, a, lane]
-            integ = ls[4, a, lane]
-            ds = ls[5, a, lane]
-            u = ls[6, a, lane]
-            u_unsat = ls[7, a, lane]
-            sat = ls[8, a, lane]
-            z = ls[9, a, lane]
-            dhat = ls[10, a, lane]
-            is_fresh = fresh[a, lane]
-            y = ymeas[a, lane]
-            appl = applied[a, lane]
-            for j in range(ns):
-                xl[j] = x[j, a, lane]
-            for k in range(nb):
-                r = ref[lane, a, k]
-                theta = 0.0
-                for j in range(ns):
-                    theta += ct[j] * xl[j]
-                out_meas[lane, a, k] = y
-                out_theta[lane, a, k] = theta
-                # NaN compares False: a bad input goes the guarded way (output held)
-                if abs(y) <= ylim and abs(r) <= ylim:
-                    if is_fresh:
-                        if mode == 2:
-                            z = -lam * y
-                        elif mode == 1:
-                            w = _sos_steady(sos1, f1, a, lane, y)
-                            _sos_steady(sos2, f2, a, lane, w)
-                            for j in range(lat + 1):
-                                vbuf[j, a, lane] = w
-                            dhat = 0.0
-                        y_prev = y
-                        r_prev = r
-                        e_prev = r - y
-                        is_fresh = False
-                    v = v * av + (y - y_prev) * bv
-                    e = r - y
-                    t1 = e * ki_dt
-                    if aw == 1:
-                        t1 = t1 + (u - u_unsat) * kt_dt
-                    elif aw == 2:
-                        t1 = t1 * (1.0 if sat * e <= 0.0 else 0.0)
-                    integ = integ + t1
-                    if iclamp < math.inf:
-                        integ = max(min(integ, iclamp), -iclamp)
-                    if d_on_v:
-                        d_term = v * -kd
-                    else:
-                        ds = ds * ad + (e - e_prev) * bd
-                        d_term = ds * kd
-                    mu = e * kp + integ + d_term
-                    if oclamp < math.inf:
-                        mu = max(min(mu, oclamp), -oclamp)
-                    if mode == 2:
-                        z = z + (y * cz - mu * cmu)
-                        pp = y * lam + v + z
-                        c = -dhat - pp * karc
-                        dhat = min(max(dhat + pp * g_dt, dmin), dmax)
-                    elif mode == 1:
-                        o1 = _sos_step(sos1, f1, a, lane, y)
-                        if lat == 0:
-                            w2 = vbuf[0, a, lane]
-                        else:
-                            w2 = (vbuf[lat - 1, a, lane] + vbuf[lat, a, lane]) * 0.5
-                        dhat = o1 - _sos_step(sos2, f2, a, lane, w2)
-                        c = -dhat
-                    else:
-                        c = 0.0
-                    u_unsat = mu - v * alpha + c
-                    u = max(min(u_unsat, lim), -lim)
-                    diff = u_unsat - u
-                    sat = 1.0 if diff > 0.0 else (-1.0 if diff < 0.0 else 0.0)
-                    if mode == 2 and aw_z != 0.0:
-                        z = z - (u - u_unsat) * cmu
-                    elif mode == 1:
-                        for j in range(lat, 0, -1):
-                            vbuf[j, a, lane] = vbuf[j - 1, a, lane]
-                        vbuf[0, a, lane] = v * alpha + u
-                    y_prev = y
-                    r_prev = r
-                    e_prev = e
-                out_cmd[lane, a, k] = u
-                out_est[lane, a, k] = dhat if mode != 0 else 0.0
-                # the plant: the actuator holds a non-finite command and clips at its limit
-                uu = u if math.isfinite(u) else appl
-                if abs(uu) > plim:
-                    uu = plim if uu > 0.0 else -plim
-                appl = uu
-                d = dist[lane, a, k] if has_dist else 0.0
-                for i in range(ns):
-                    xn[i] = 0.0
-                for j in range(ns):
-                    xj = xl[j]
-                    for i in range(ns):
-                        xn[i] += at[j, i] * xj
-                yc = 0.0
-                for i in range(ns):
-                    xi = xn[i] + bul[i] * uu + bdl[i] * d
-                    xl[i] = xi
-                    yc += cy[i] * xi
-                y = yc + noise[lane, a, k] if noisy else yc
-                if quant > 0.0:
-                    y = quant * np.rint(y / quant)
-            for j in range(ns):
-                x[j, a, lane] = xl[j]
-            ls[0, a, lane] = y_prev
-            ls[1, a, lane] = r_prev
-            ls[2, a, lane] = e_prev
-            ls[3, a, lane] = v
-            ls[4, a, lane] = integ
-            ls[5, a, lane] = ds
-            ls[6, a, lane] = u
-            ls[7, a, lane] = u_unsat
-            ls[8, a, lane] = sat
-            ls[9, a, lane] = z
-            ls[10, a, lane] = dhat
-            fresh[a, lane] = is_fresh
-            ymeas[a, lane] = y
-            applied[a, lane] = appl
+    for lane in numba.prange(ls.shape[2]):
+        _lane(
+            lane,
+            nb,
+            mode,
+            aw,
+            d_on_v,
+            p,
+            arc,
+            sos1,
+            sos2,
+            lat,
+            ls,
+            fresh,
+            f1,
+            f2,
+            vbuf,
+            am,
+            bu,
+            bdist,
+            cm,
+            lane_states,
+            x,
+            applied,
+            ymeas,
+            plim,
+            quant,
+            noise,
+            noisy,
+            ref,
+            dist,
+            has_dist,
+            out_meas,
+            out_theta,
+            out_cmd,
+            out_est,
+        )
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)

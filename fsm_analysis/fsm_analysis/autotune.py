@@ -58,6 +58,18 @@ KNOBS: Mapping[str, tuple[str, ...]] = {
     'dob': ('dob.q_cutoff_hz',),
     'arc': ('arc.k', 'arc.gamma'),
 }
+
+
+def knobs_of(mode: str, *, with_pid: bool = False) -> tuple[str, ...]:
+    """The continuous knobs of `mode`; `with_pid`: an add-on's PID part as well (the
+    gains it runs on; PID's own knobs are those already)."""
+    if mode not in KNOBS:
+        msg = f'unknown mode {mode!r} for tuning; available: {", ".join(KNOBS)}'
+        raise ScenarioError(msg)
+    own = KNOBS[mode]
+    return (*own, *(k for k in KNOBS['pid'] if k not in own)) if with_pid else own
+
+
 #: DOB's Q order is searched over this set (2 = the plant's relative degree).
 Q_ORDERS = (2, 3, 4)
 #: The box is the design value times / divided by this (clipped by `search_box`).
@@ -574,6 +586,19 @@ def _search(
     ev = _Evaluator(space)
     lo, hi = space.lo, space.hi
     points = [x0]
+    n_sub = 0
+    warm: list[FloatArray] = []
+    own = KNOBS[problem.mode]
+    if set(problem.knobs) > set(own):
+        # More knobs than the mode's own (an add-on with its PID part): the optimum of the
+        # own knobs alone is one more start, so the larger search ends no worse than it.
+        sub, _, n_sub = _search(replace(problem, knobs=own), fixed, backend)
+        if sub.evaluation.feasible(problem.bounds):
+            w = x0.copy()
+            for i, name in enumerate(space.names):
+                if name in own:
+                    w[i] = math.log(float(sub.values[name]))
+            warm.append(np.clip(w, lo, hi))
     # The add-on shrunk towards plain PID (feasible whenever the PID loop is).
     if problem.mode in ('dob', 'arc'):
         points += [x0 + math.log(s) for s in (0.5, 0.25, 0.1)]
@@ -587,6 +612,7 @@ def _search(
     starts = feas[: problem.starts]
     if not starts:
         starts = sorted(points, key=ev.violation)[: problem.starts]
+    starts += warm
     tasks = [StartTask(space=space, start=tuple(s.tolist())) for s in starts]
     results = backend.map(run_start, tasks)
     finals: list[FloatArray] = []
@@ -595,7 +621,7 @@ def _search(
     ok = [p for p in finals if ev.violation(p) <= FEASIBLE_TOL]
     best = min(ok, key=ev.objective) if ok else None
     least = min(finals + points, key=ev.violation)
-    n_eval = len(ev.cache) + sum(r.evaluations for r in results)
+    n_eval = n_sub + len(ev.cache) + sum(r.evaluations for r in results)
     return (ev.at(best) if best is not None else ev.at(least)), ev.at(least), n_eval
 
 

@@ -1,7 +1,8 @@
 """The engine's compiled path: a whole run of PID, DOB or ARC on the plant, in numba.
 
 One lane and axis of the engine is one scalar recursion: the law of `fsm_control.base`
-(`ControlLaw._step`, with the add-ons of `laws/dob.py` and `laws/arc.py`) and the plant of
+(`ControlLaw._step`, with the add-ons of `laws/dob.py` and `laws/arc.py`), compiled once in
+`fsm_control.kernel.law_sample` (the step the controller node runs too), and the plant of
 `fsm_plant_sim.plant` (`MirrorPlant.step`). numpy runs it as ~100 array operations per
 sample, each over every lane (about 0.3 us of work per lane-step at best); compiled, each
 element runs its samples in registers and the lanes run on every core (numba `prange`).
@@ -17,8 +18,8 @@ and derivative option; the velocity estimate (not a measured velocity); no feedf
 mode or parameter schedule; the disturbance given in volts (not a base motion); one shared or
 per-lane plants, with noise (white or colored), quantization, latency and saturation. The
 input guard (NaN, beyond `MEASUREMENT_LIMIT`) holds the element's output as the numpy law does.
-The ROS controller node keeps the numpy law: importing numba and loading the kernel costs
-more than a node's whole start-up (docs/benchmarks.md).
+The ROS controller node runs the same `law_sample` (`fsm_control.kernel.step_elements`, on
+its law's own state arrays) unless its `law_engine` parameter is numpy.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fsm_control import ControllerConfig
-from fsm_control.base import ControlLaw
+from fsm_control.base import ANTIWINDUP_CODES, ControlLaw
+from fsm_control.registry import law_class, modes
 from fsm_plant_sim import MirrorPlant
 
 FloatArray = NDArray[np.float64]
@@ -42,9 +44,6 @@ BLOCK = 1024
 #: every time), and a block long enough keeps the per-call cost of the threads small.
 BLOCK_ELEMENTS = 1 << 22
 
-_MODES = {'pid': 0, 'dob': 1, 'arc': 2}
-_AW = {'none': 0, 'back_calculation': 1, 'conditional_integration': 2}
-
 
 def supported(
     controller: ControllerConfig,
@@ -54,7 +53,7 @@ def supported(
     disturbance: FloatArray | None,
 ) -> str | None:
     """Why this run needs the numpy path (None: the kernel runs it)."""
-    if controller.mode not in _MODES:
+    if not law_class(controller.mode).compiled:
         return f'mode {controller.mode!r} has no compiled law'
     if controller.feedforward.mode != 'none':
         return 'a feedforward is on'
@@ -98,17 +97,11 @@ def run(
 ) -> None:
     """Run a fresh `law` on a fresh `plant` for `n_steps`, giving `sink` every sample."""
     kernel = _kernel()
+    from fsm_control.kernel import coefficient_arrays
+
     lanes, n_axes = plant.shape
     co = law.coefficients()
-    p = np.array([co[k] for k in _SKELETON], dtype=float)
-    arc = np.zeros(8)
-    sos1 = sos2 = np.zeros((0, 6))
-    lat = 0
-    extra = law.addon_coefficients()
-    if law.mode == 'arc':
-        arc = np.array([extra[k] for k in _ARC], dtype=float)
-    elif law.mode == 'dob':
-        sos1, sos2, lat = extra['sos1'], extra['sos2'], int(extra['latency'])
+    p, arc, sos1, sos2, lat = coefficient_arrays(co, law.addon_coefficients(), law.mode)
     ls = np.zeros((11, n_axes, lanes))
     ls[10] = law.disturbance_estimate.T  # ARC starts dhat at its projection of 0
     fresh = np.ones((n_axes, lanes), dtype=np.bool_)
@@ -135,8 +128,8 @@ def run(
         dist = no_dist if disturbance is None else _samples_last(disturbance[k0 : k0 + nb])
         kernel(
             nb,
-            _MODES[law.mode],
-            _AW[co['antiwindup']],
+            law.mode_id,
+            ANTIWINDUP_CODES[co['antiwindup']],
             bool(co['d_on_velocity']),
             p,
             arc,
@@ -211,19 +204,29 @@ def deliver(sink: Any, k0: int, **block: Any) -> None:
         )
 
 
-_SKELETON = (
-    'kp',
-    'ki_dt',
-    'kd',
-    'ad',
-    'bd',
-    'kt_dt',
-    'i_clamp',
-    'output_clamp',
-    'av',
-    'bv',
-    'alpha',
-    'command_limit',
-    'measurement_limit',
-)
-_ARC = ('lam', 'cz', 'cmu', 'k', 'g_dt', 'd_min', 'd_max', 'antiwindup_z')
+def warm() -> float:
+    """Compile (or load) every compiled function once: the engine's kernel, the Monte Carlo
+    statistics and the node's step (`fsm_control.kernel`), so that the first real run (and
+    a controller node's start-up) loads machine code from numba's cache instead of
+    compiling it (~20 s on a fresh install). Returns the seconds it took."""
+    import time
+    from dataclasses import replace
+
+    from fsm_analysis.engine import run_lanes
+    from fsm_analysis.montecarlo import LaneStats
+    from fsm_control.switching import ModeSwitcher
+    from fsm_plant_sim import PlantConfig
+
+    t0 = time.perf_counter()
+    plant = PlantConfig()
+    for mode in (m for m in modes() if law_class(m).compiled):
+        ctl = replace(ControllerConfig(), mode=mode)
+        stats = LaneStats(n_steps=16, n_settle=0, lanes=2, axes=2, limit=plant.command_limit)
+        run_lanes(controller=ctl, plant=plant, n_steps=16, seeds=[0, 1], sink=stats, compiled=True)
+        switcher = ModeSwitcher(config=ctl, shape=(2,), compiled=True)
+        switcher.step(np.zeros(2))
+    return time.perf_counter() - t0
+
+
+if __name__ == '__main__':
+    print(f'fsm_analysis.compiled: numba code ready in {warm():.1f} s')

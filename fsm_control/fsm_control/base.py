@@ -51,6 +51,32 @@ VELOCITY_LIMIT = 1e4
 #: filters of its own (the DOB's observer) warms them up on this history at a switch, so it
 #: starts with the estimate it would have had, had it been running (51 ms at 5 kHz).
 HISTORY_SAMPLES = 256
+#: The skeleton's state arrays, in the order of the rows of the law's state block (the
+#: compiled step, `fsm_control.kernel.step_elements`, indexes them by this order).
+STATE_ROWS = (
+    'y_prev',
+    'r_prev',
+    'e_prev',
+    'v',
+    'integ',
+    'dstate',
+    'u',
+    'u_unsat',
+    'sat',
+    'mu',
+    'c',
+    'uff',
+    'u_law',
+)
+#: Anti-windup codes of the compiled step.
+ANTIWINDUP_CODES = {'none': 0, 'back_calculation': 1, 'conditional_integration': 2}
+
+
+def in_place(arr: NDArray[Any], shape: tuple[int, ...]) -> NDArray[Any]:
+    """`arr` seen with another shape, never a copy (the compiled step writes through it)."""
+    out = arr.view()
+    out.shape = shape  # raises if the layout needs a copy
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,6 +141,8 @@ class ControlLaw(abc.ABC):
     config_type: ClassVar[type[Any]] = NoConfig
     #: One line for help texts.
     summary: ClassVar[str] = ''
+    #: The law has a compiled step (`fsm_control.kernel`; `use_compiled`).
+    compiled: ClassVar[bool] = False
 
     def __init__(
         self, *, loop: LoopConfig, config: Any = None, shape: tuple[int, ...] = (2,)
@@ -162,6 +190,26 @@ class ControlLaw(abc.ABC):
         self._hist_rows = [(self._hist_y[i], self._hist_u[i], self._hist_v[i]) for i in range(hist)]
         self._hist_i = 0
         self._hist_n = 0
+        # The skeleton's states: rows of one block (`STATE_ROWS`), so that the compiled step
+        # (`fsm_control.kernel`) updates them in place, in one argument.
+        self._block = np.zeros((len(STATE_ROWS), *self.shape))
+        row = dict(zip(STATE_ROWS, self._block, strict=True))
+        self._y_prev: FloatArray = row['y_prev']
+        self._r_prev: FloatArray = row['r_prev']
+        self._e_prev: FloatArray = row['e_prev']
+        self._v: FloatArray = row['v']
+        self._integ: FloatArray = row['integ']
+        self._dstate: FloatArray = row['dstate']
+        self._u: FloatArray = row['u']
+        self._u_unsat: FloatArray = row['u_unsat']
+        self._sat: FloatArray = row['sat']
+        self._mu: FloatArray = row['mu']
+        self._c: FloatArray = row['c']
+        self._uff: FloatArray = row['uff']
+        self._u_law: FloatArray = row['u_law']
+        self._fresh = np.ones(self.shape, dtype=bool)
+        self._kernel: Any = None
+        self._started = False
         self._setup()
         self.reset()
 
@@ -233,29 +281,94 @@ class ControlLaw(abc.ABC):
         """The add-on's coefficients (`coefficients`' counterpart; none by default)."""
         return {}
 
+    def _kernel_addon(self) -> tuple[FloatArray, ...]:
+        """The add-on's state arrays as the compiled step takes them: (f1, f2, vbuf, z,
+        dhat, sliding), views of the law's own arrays (`fsm_control.kernel.step_elements`);
+        the ones a law does not have are scratch."""
+        n = int(np.prod(self.shape))
+        bank = np.zeros((0, 2, 1, n))
+        return bank, bank, np.zeros((1, 1, n)), np.zeros(n), np.zeros(n), np.zeros(n)
+
+    def use_compiled(self) -> None:
+        """Step with the compiled step from now on (`fsm_control.kernel`: the same step the
+        engine's compiled path runs, equal to the numpy one within 1e-12), on the same state
+        arrays, so nothing else changes. Imports numba (~0.5 s). A sample with a measured
+        velocity still takes the numpy step."""
+        if not self.compiled:
+            msg = f'mode {self.mode!r} has no compiled step'
+            raise ControlError(msg)
+        from fsm_control import kernel
+
+        n = int(np.prod(self.shape))
+        p, arc, sos1, sos2, lat = kernel.coefficient_arrays(
+            self.coefficients(), self.addon_coefficients(), self.mode
+        )
+        f1, f2, vbuf, z, dhat, sliding = self._kernel_addon()
+        self._kernel = (
+            kernel.step_elements,
+            (
+                self.mode_id,
+                ANTIWINDUP_CODES[self._aw],
+                bool(self._d_on_velocity),
+                p,
+                arc,
+                sos1,
+                sos2,
+                lat,
+                f1,
+                f2,
+                vbuf,
+                in_place(self._block, (len(STATE_ROWS), n)),
+                in_place(self._fresh, (n,)),
+                z,
+                dhat,
+                sliding,
+            ),
+            np.zeros(n),
+        )
+
+    @property
+    def uses_compiled(self) -> bool:
+        """The law steps with the compiled step (`use_compiled`)."""
+        return self._kernel is not None
+
+    def _step_compiled(self, y: FloatArray, r: FloatArray) -> FloatArray:
+        fn, args, no_ff = self._kernel
+        uff = self._uff_in
+        held = self._u.copy()
+        if not self._started:
+            self._started = True  # per element in the step (`fresh`)
+        if not fn(
+            *args,
+            y.reshape(-1),
+            r.reshape(-1),
+            no_ff if uff is None else uff.reshape(-1),
+            uff is not None,
+        ):
+            # as `_step`: unreachable with validated inputs; nothing non-finite leaves
+            self._u[...] = held
+            return self._hold_all()
+        self.stats.saturated_samples += int(np.count_nonzero(self._sat))
+        i = self._hist_i
+        hy, hu, hv = self._hist_rows[i]
+        hy[...] = y
+        hu[...] = self._u_law
+        hv[...] = self._v
+        self._hist_i = i + 1 if i + 1 < HISTORY_SAMPLES else 0
+        if self._hist_n < HISTORY_SAMPLES:
+            self._hist_n += 1
+        return self._u
+
     # -- the interface -----------------------------------------------------------------------
 
     def reset(self) -> None:
         """Back to the initial state (as constructed)."""
-        shape = self.shape
         self._started = False
         self._hist_i = 0
         self._hist_n = 0
         # Elements that have not had a valid sample yet (start-up is per element).
-        self._fresh = np.ones(shape, dtype=bool)
-        self._y_prev = np.zeros(shape)
-        self._r_prev = np.zeros(shape)
-        self._e_prev = np.zeros(shape)
-        self._v = np.zeros(shape)
-        self._integ = np.zeros(shape)
-        self._dstate = np.zeros(shape)
-        self._u = np.zeros(shape)
-        self._u_unsat = np.zeros(shape)
-        self._c = np.zeros(shape)
-        self._mu = np.zeros(shape)
-        self._sat = np.zeros(shape)
-        self._uff = np.zeros(shape)
-        self._u_law = np.zeros(shape)
+        self._fresh[...] = True
+        self._block[...] = 0.0
         for arr in self._addon_states():
             arr[...] = 0.0
 
@@ -443,6 +556,8 @@ class ControlLaw(abc.ABC):
         # The hot path. Every line computes what the docstring's difference equations say, in
         # the same floating-point operation order as the plain expressions in the comments, but
         # in place (states and scratch arrays) to avoid temporaries. Returns the state `_u`.
+        if self._kernel is not None and vel is None:
+            return self._step_compiled(y, r)
         if not self._started:
             self._start(y, r)
         t1, t2 = self._t1, self._t2

@@ -38,7 +38,7 @@ from fsm_control.base import MEASUREMENT_LIMIT
 from fsm_control.errors import ConfigError
 from fsm_control.feedforward import ACCEL_LIMIT
 from fsm_control.parameters import NODE_SPECS, config_from_params, core_updates, parameter_specs
-from fsm_control.switching import ControllerConfig, ModeSwitcher
+from fsm_control.switching import ControllerConfig, ModeSwitcher, load_compiled
 from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError, FrameError
 from fsm_msgs_py.paramspec import check_value
@@ -273,6 +273,18 @@ class ControllerNode(LifecycleNode):
         frame = str(values['measured_frame_id'])
         self.frame = frame.encode() if frame else None
         self.switcher = ModeSwitcher(config=self.config, shape=(2,))
+        # The compiled step loads on a thread once the node spins (after its ready line:
+        # importing numba and loading the machine code take ~0.6 s, half a start-up, and a
+        # thread beside the start-up slows it as much); meanwhile the numpy step runs, on the
+        # same states, and the switch at a sample boundary changes no number.
+        self.law_engine = 'numpy'
+        self._compiled_ready: threading.Event | None = None
+        if values['law_engine'] == 'compiled':
+            self.law_engine = 'numpy (compiled step loading)'
+            self._compiled_ready = threading.Event()
+            self._loader_timer = self.create_timer(
+                0.0, self._start_loader, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.accel_type = str(values['accelerometer_type'])
         aframe = str(values['accelerometer_frame_id'])
         self.accel_frame = aframe.encode() if aframe else None
@@ -401,7 +413,43 @@ class ControllerNode(LifecycleNode):
                 self._pending = new
         return None
 
+    def _start_loader(self) -> None:
+        self.destroy_timer(self._loader_timer)
+        if self._compiled_ready is None:
+            return
+        threading.Thread(
+            target=self._load_compiled,
+            args=(self._compiled_ready,),
+            name='fsm-compiled-step',
+            daemon=True,
+        ).start()
+
+    def _load_compiled(self, ready: threading.Event) -> None:
+        try:
+            seconds = load_compiled()
+        except Exception as exc:  # numba missing or broken: numpy goes on
+            self.law_engine = f'numpy (compiled step failed: {exc})'
+            self.get_logger().warning(f'compiled step unavailable, numpy goes on: {exc}')
+            return
+        self._compiled_seconds = seconds
+        ready.set()
+
+    def _take_compiled(self) -> None:
+        """Switch to the compiled step once it is loaded (between two samples)."""
+        ready = self._compiled_ready
+        if ready is None or not ready.is_set():
+            return
+        self._compiled_ready = None
+        self.switcher.use_compiled()
+        self.law_engine = 'compiled'
+        self.get_logger().info(
+            f'compiled step in use from sample {self.samples} '
+            f'(loaded in {self._compiled_seconds:.2f} s)'
+        )
+
     def _apply_pending(self) -> None:
+        if self._compiled_ready is not None:
+            self._take_compiled()
         with self._lock:
             pending, self._pending = self._pending, None
         if pending is None:
@@ -677,6 +725,7 @@ class ControllerNode(LifecycleNode):
             'rejected_references': self.rejected_refs,
             'saturated_samples': st.saturated_samples,
             'mode_switches': self.switcher.switches,
+            'law_engine': self.law_engine,
             'feedforward': self.config.feedforward.mode,
             'feedforward_level': self.switcher.feedforward.level,
             'feedforward_dropouts': self.switcher.feedforward.dropouts,

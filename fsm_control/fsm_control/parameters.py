@@ -113,6 +113,18 @@ NODE_SPECS: Final = (
         max=10.0,
     ),
     ParamSpec(
+        name='law_engine',
+        default='compiled',
+        description=(
+            'Step of PID, DOB and ARC: compiled (fsm_control.kernel, numba: the step the '
+            'engine runs, ~4x cheaper per sample; it loads on a thread after configure and '
+            'numpy steps until then, on the same states) or numpy (the reference '
+            'implementation; equal within 1e-12)'
+        ),
+        choices=('compiled', 'numpy'),
+        read_only=True,
+    ),
+    ParamSpec(
         name='state_every',
         default=1,
         description='Publish controller/state every N samples (0: never)',

@@ -10,6 +10,7 @@ over the old one's state (`ControlLaw.handover` / `accept`), effective from the 
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -123,12 +124,15 @@ class ControllerConfig:
 class ModeSwitcher:
     """Runs the active law; `configure` swaps it bumplessly, effective from the next step."""
 
-    def __init__(self, *, config: ControllerConfig, shape: tuple[int, ...] = (2,)) -> None:
+    def __init__(
+        self, *, config: ControllerConfig, shape: tuple[int, ...] = (2,), compiled: bool = False
+    ) -> None:
         self.shape = shape
         self.config = config
-        self.law: ControlLaw = law_class(config.mode)(
-            loop=config.loop, config=config.section(config.mode), shape=shape
-        )
+        #: Laws that have a compiled step take it (`ControlLaw.use_compiled`), now and after
+        #: every switch; the others run numpy.
+        self.compiled = compiled
+        self.law: ControlLaw = self._new_law(config)
         self.feedforward = Feedforward(config=config.feedforward, loop=config.loop, shape=shape)
         self.switches = 0
 
@@ -157,11 +161,24 @@ class ModeSwitcher:
         ff.after_command(self.law.command, self.law.saturated)
         return u
 
-    def configure(self, config: ControllerConfig) -> None:
-        """Adopt a new config (mode and/or parameters) without a bump in the command."""
-        new = law_class(config.mode)(
+    def use_compiled(self) -> None:
+        """Take the compiled step from the next sample on (this law and every later one),
+        on the same states: nothing else changes (`ControlLaw.use_compiled`)."""
+        self.compiled = True
+        if self.law.compiled and not self.law.uses_compiled:
+            self.law.use_compiled()
+
+    def _new_law(self, config: ControllerConfig) -> ControlLaw:
+        law = law_class(config.mode)(
             loop=config.loop, config=config.section(config.mode), shape=self.shape
         )
+        if self.compiled and law.compiled:
+            law.use_compiled()
+        return law
+
+    def configure(self, config: ControllerConfig) -> None:
+        """Adopt a new config (mode and/or parameters) without a bump in the command."""
+        new = self._new_law(config)
         new.accept(self.law.handover())
         new.stats = self.law.stats
         if config.mode != self.config.mode:
@@ -218,3 +235,13 @@ class ModeSwitcher:
                 disturbance=zeros(),
             )
         )
+
+
+def load_compiled() -> float:
+    """Import numba and load the compiled step into this process (compiled into numba's
+    cache on the first use on a machine); seconds taken. Safe on a background thread: it
+    touches only a law of its own, so a node can run numpy meanwhile and `use_compiled` at
+    a sample boundary once this returns."""
+    t0 = time.perf_counter()
+    ModeSwitcher(config=ControllerConfig(mode='pid'), shape=(2,), compiled=True).step(np.zeros(2))
+    return time.perf_counter() - t0

@@ -82,6 +82,34 @@ def test_tuner_finds_the_optimum_on_the_ms_bound(scenario, nominal) -> None:
     assert result.tuned.worst_ms <= 2.0 * (1 + 1e-6)
 
 
+def test_with_pid_an_addon_searches_its_pid_part_too_and_ends_no_worse(scenario, nominal) -> None:
+    """The larger search starts from the add-on's own optimum as well, so it can only gain
+    (the gain itself, 53.9 -> 19.1 urad for the DOB on the model-error-no-mode set, is the
+    worked example of docs/design.md); the bound still holds."""
+    assert at.knobs_of('pid', with_pid=True) == at.KNOBS['pid']
+    assert at.knobs_of('dob') == at.KNOBS['dob']
+    knobs = at.knobs_of('dob', with_pid=True)
+    assert knobs == ('dob.q_cutoff_hz', 'pid.p', 'pid.i', 'pid.d', 'pid.d_cutoff_hz')
+    with pytest.raises(ScenarioError, match='unknown mode'):
+        at.knobs_of('lqr')
+    common = {
+        'scenario': scenario,
+        'mode': 'dob',
+        'bounds': at.Bounds(ms=2.0),
+        'spectrum': at.scenario_spectrum(scenario),
+        'plants': nominal,
+        'q_orders': (2,),
+        'screen': 8,
+        'starts': 1,
+    }
+    alone = at.tune(at.Problem(**common))
+    both = at.tune(at.Problem(**common, knobs=knobs))
+    assert set(both.values) >= set(knobs)
+    assert both.tuned.worst_ms <= 2.0 * (1 + 1e-6)
+    assert both.tuned.predicted_rms <= alone.tuned.predicted_rms * (1 + 1e-9)
+    assert both.evaluations > alone.evaluations
+
+
 @pytest.mark.slow
 def test_tuning_on_a_local_cluster_gives_the_in_process_result(scenario) -> None:
     """The SLSQP starts run as tasks: the same searches on 2 Dask workers as in-process."""

@@ -105,17 +105,22 @@ def _engine(mode: str, n: int, schedule=(), feedforward: str = 'none', hold: str
 
 
 @pytest.mark.parametrize(
-    ('mode', 'feedforward', 'hold'),
-    [('pid', 'none', 'zero'), ('arc', 'none', 'zero'), ('arc', 'adaptive', 'linear')],
-    ids=['pid', 'arc', 'arc+adaptive-feedforward'],
+    ('mode', 'feedforward', 'hold', 'law_engine'),
+    [
+        ('pid', 'none', 'zero', 'compiled'),
+        ('arc', 'none', 'zero', 'compiled'),
+        ('arc', 'adaptive', 'linear', 'compiled'),
+        ('arc', 'none', 'zero', 'numpy'),
+    ],
+    ids=['pid', 'arc', 'arc+adaptive-feedforward', 'arc-numpy-step'],
 )
 def test_lockstep_graph_equals_offline_engine(
-    tmp_path: Path, procs, listener, mode: str, feedforward: str, hold: str
+    tmp_path: Path, procs, listener, mode: str, feedforward: str, hold: str, law_engine: str
 ) -> None:
     listener.subscribe('/fsm/measured', Vector3Stamped, LISTEN)
     listener.subscribe('/fsm/command', Vector3Stamped, LISTEN)
     extra = {
-        'controller': {'feedforward.mode': feedforward},
+        'controller': {'feedforward.mode': feedforward, 'law_engine': law_engine},
         'plant_sim': {'disturbance_hold': hold},
     }
     nodes = _start(procs, _graph_params(tmp_path, mode, extra), listener)
@@ -142,6 +147,9 @@ def test_lockstep_graph_equals_offline_engine(
     }
     u_graph = np.array([cmds[s] for s in sorted(uniq)[:N]])
     assert np.max(np.abs(u_graph - trace.command[:, 0, :])) <= 1e-9
+    # the node really ran the compiled step (from the sample it says), or never did
+    log = procs.output(nodes['controller'])
+    assert ('compiled step in use from sample' in log) == (law_engine == 'compiled'), log
 
 
 def test_a_reader_that_leaves_in_the_middle_of_a_run_does_not_stall_the_loop(

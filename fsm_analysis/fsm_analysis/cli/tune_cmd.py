@@ -2,8 +2,8 @@
 
 fsm-experiment tune --mode MODE [--ms 2.0] [--gm DB] [--pm DEG]
                     [--uncertainty SCENARIO|FILE] [--disturbance PROFILE|BAG] [--variants N]
-                    [--scenario NAME|FILE] [--cluster ADDRESS|local:N] --out params.yaml
-                    [--json PATH]
+                    [--scenario NAME|FILE] [--cluster ADDRESS|local:N] [--with-pid]
+                    --out params.yaml [--json PATH]
 """
 
 from __future__ import annotations
@@ -50,6 +50,14 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument('--duration', type=positive, default=2.0, help='seconds per check run')
     p.add_argument('--starts', type=integer(1), default=3, help='SLSQP starts per search')
+    p.add_argument(
+        '--with-pid',
+        action='store_true',
+        help=(
+            'dob/arc: tune the PID part the add-on runs on too (pid.p, pid.i, pid.d, '
+            'pid.d_cutoff_hz; the file then sets them, for every mode)'
+        ),
+    )
     p.add_argument('--namespace', default='fsm', help='node namespace of the file')
     p.add_argument(
         '--cluster',
@@ -108,6 +116,7 @@ def _run(args: argparse.Namespace) -> int:
         spectrum=spectrum,
         plants=plants,
         starts=args.starts,
+        knobs=at.knobs_of(args.mode, with_pid=args.with_pid),
     )
     # Progress only on a terminal: a failing run says one line on stderr, the error.
     tty = sys.stderr.isatty()

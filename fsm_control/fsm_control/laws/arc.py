@@ -31,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fsm_control.base import ControlLaw, FloatArray, Handover
+from fsm_control.base import ControlLaw, FloatArray, Handover, in_place
 from fsm_control.config import LoopConfig, require_number
 from fsm_control.errors import ConfigError
 from fsm_control.registry import register
@@ -94,6 +94,7 @@ class ArcLaw(ControlLaw):
 
     mode = 'arc'
     mode_id = 2
+    compiled = True
     config_type = ArcConfig
     summary = 'PID plus adaptive robust control (sliding-like p, adaptive dhat with projection)'
     config: ArcConfig
@@ -139,6 +140,18 @@ class ArcLaw(ControlLaw):
             'antiwindup_z': 1.0 if self._aw_z else 0.0,
         }
 
+    def _kernel_addon(self) -> tuple[FloatArray, ...]:
+        n = int(np.prod(self.shape))
+        bank = np.zeros((0, 2, 1, n))
+        return (
+            bank,
+            bank,
+            np.zeros((1, 1, n)),
+            in_place(self._z, (n,)),
+            in_place(self._dhat, (n,)),
+            in_place(self._p, (n,)),
+        )
+
     def reset(self) -> None:
         super().reset()
         self._dhat[...] = min(max(0.0, self._dmin), self._dmax)
@@ -171,7 +184,7 @@ class ArcLaw(ControlLaw):
         dhat += t1
         np.maximum(dhat, self._dmin, out=dhat)
         np.minimum(dhat, self._dmax, out=dhat)
-        self._p = p
+        self._p[...] = p  # in place: the compiled step writes the same array
         return c
 
     def _after_command(self, u: FloatArray, v: FloatArray) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from fsm_control.base import ControlLaw, FloatArray, Handover
+from fsm_control.base import ControlLaw, FloatArray, Handover, in_place
 from fsm_control.blocks import SosFilter, tustin_sos
 from fsm_control.config import LoopConfig, require_number
 from fsm_control.errors import ConfigError
@@ -96,6 +96,7 @@ class DobLaw(ControlLaw):
 
     mode = 'dob'
     mode_id = 1
+    compiled = True
     config_type = DobConfig
     summary = 'PID plus disturbance observer (low-pass Q over the inverse nominal model)'
     config: DobConfig
@@ -127,6 +128,18 @@ class DobLaw(ControlLaw):
     def addon_coefficients(self) -> dict[str, Any]:
         # the cascades normalized to a0 = 1, as SosFilter runs them
         return {'sos1': self._f1.sos, 'sos2': self._f2.sos, 'latency': self._lat}
+
+    def _kernel_addon(self) -> tuple[FloatArray, ...]:
+        n = int(np.prod(self.shape))
+        f1, f2 = self._f1.state, self._f2.state
+        return (
+            in_place(f1, (len(f1), 2, 1, n)),
+            in_place(f2, (len(f2), 2, 1, n)),
+            in_place(self._vbuf, (self._lat + 1, 1, n)),
+            np.zeros(n),
+            in_place(self._dhat, (n,)),
+            np.zeros(n),
+        )
 
     @property
     def disturbance_estimate(self) -> FloatArray:

@@ -14,6 +14,7 @@ class PidLaw(ControlLaw):
 
     mode = 'pid'
     mode_id = 0
+    compiled = True
     summary = 'PID on the error with differential (velocity) feedback'
 
     def _setup(self) -> None:
