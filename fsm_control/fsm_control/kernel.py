@@ -120,26 +120,53 @@ def law_sample(
     vbuf: FloatArray,
     a: int,
     lane: int,
-    s: tuple[float, ...],
+    y_prev: float,
+    r_prev: float,
+    e_prev: float,
+    v: float,
+    integ: float,
+    ds: float,
+    u: float,
+    u_unsat: float,
+    sat: float,
+    z: float,
+    dhat: float,
     fresh: bool,
     y: float,
     r: float,
     uff: float,
     has_ff: bool,
-) -> tuple[tuple[float, ...], bool, float, bool]:
-    """One sample of one element: (state, still fresh, ARC's p, whether it stepped).
-
-    `s` = (y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat, sat, z, dhat, mu, c,
-    u_law); `p` and `arc` the coefficients (`SKELETON`, `ARC`) as tuples, so that they stay
+) -> tuple[float, ...]:
+    """One sample of one element: (y_prev, r_prev, e_prev, v, integ, dstate, u, u_unsat,
+    sat, z, dhat, mu, c, u_law, still fresh, ARC's p, whether it stepped), the flags as 1.0 /
+    0.0; the state comes in as the first 11 of these, one argument each (mu, c and u_law are
+    outputs only: a caller keeps them when the element stepped). Fewer than 30 arguments: a
+    longer call compiles to a star-args call, which numba cannot inline. `p` and `arc` the coefficients (`SKELETON`, `ARC`) as tuples, so that they stay
     in registers. The filter banks `f1`, `f2` (sections, 2, axes, lanes) and the delay line `vbuf`
     (taps, axes, lanes) are updated in place at [.., a, lane]. A rejected input (NaN, beyond
     the measurement limit) leaves everything as it was: the output is held.
     """
-    y_prev, r_prev, e_prev, v, integ, ds, u, u_unsat, sat, z, dhat, mu, c, u_law = s
+    # Scalars in, one flat tuple of floats out, read by index: numba's parfor analysis of a
+    # prange caller that inlines this takes nested or unpacked tuples for array shapes.
+    # outputs only (what the caller keeps of a sample that stepped)
+    mu = 0.0
+    c = 0.0
+    u_law = 0.0
     pp = 0.0
     stepped = False
-    kp, ki_dt, kd, ad, bd, kt_dt = p[0], p[1], p[2], p[3], p[4], p[5]
-    iclamp, oclamp, av, bv, alpha, lim, ylim = p[6], p[7], p[8], p[9], p[10], p[11], p[12]
+    kp = p[0]
+    ki_dt = p[1]
+    kd = p[2]
+    ad = p[3]
+    bd = p[4]
+    kt_dt = p[5]
+    iclamp = p[6]
+    oclamp = p[7]
+    av = p[8]
+    bv = p[9]
+    alpha = p[10]
+    lim = p[11]
+    ylim = p[12]
     # NaN compares False: a bad input goes the guarded way (output held)
     if abs(y) <= ylim and abs(r) <= ylim:
         stepped = True
@@ -175,15 +202,13 @@ def law_sample(
         if oclamp < math.inf:
             mu = max(min(mu, oclamp), -oclamp)
         if mode == 2:
-            lam, cz, cmu, karc, g_dt, dmin, dmax = (
-                arc[0],
-                arc[1],
-                arc[2],
-                arc[3],
-                arc[4],
-                arc[5],
-                arc[6],
-            )
+            lam = arc[0]
+            cz = arc[1]
+            cmu = arc[2]
+            karc = arc[3]
+            g_dt = arc[4]
+            dmin = arc[5]
+            dmax = arc[6]
             z = z + (y * cz - mu * cmu)
             pp = y * lam + v + z
             c = -dhat - pp * karc
@@ -214,8 +239,10 @@ def law_sample(
         y_prev = y
         r_prev = r
         e_prev = e
-    s = (y_prev, r_prev, e_prev, v, integ, ds, u, u_unsat, sat, z, dhat, mu, c, u_law)
-    return s, fresh, pp, stepped
+    return (
+        y_prev, r_prev, e_prev, v, integ, ds, u, u_unsat, sat, z, dhat, mu, c, u_law,
+        1.0 if fresh else 0.0, pp, 1.0 if stepped else 0.0,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, nogil=True)
@@ -249,26 +276,12 @@ def step_elements(
     pt = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12])
     at = (arc[0], arc[1], arc[2], arc[3], arc[4], arc[5], arc[6], arc[7])
     for i in range(y.shape[0]):
-        s = (
-            st[0, i],
-            st[1, i],
-            st[2, i],
-            st[3, i],
-            st[4, i],
-            st[5, i],
-            st[6, i],
-            st[7, i],
-            st[8, i],
-            z[i],
-            dhat[i],
-            st[9, i],
-            st[10, i],
-            st[12, i],
-        )
-        o, fr, pp, stepped = law_sample(
-            mode, aw, d_on_v, pt, at, sos1, sos2, lat, f1, f2, vbuf, 0, i, s, fresh[i], y[i],
-            r[i], uff[i], has_ff,
+        o = law_sample(
+            mode, aw, d_on_v, pt, at, sos1, sos2, lat, f1, f2, vbuf, 0, i,
+            st[0, i], st[1, i], st[2, i], st[3, i], st[4, i], st[5, i], st[6, i], st[7, i],
+            st[8, i], z[i], dhat[i], fresh[i], y[i], r[i], uff[i], has_ff,
         )  # fmt: skip
+        stepped = o[16] != 0.0
         if not stepped:
             continue
         if not math.isfinite(o[7]):
@@ -289,6 +302,6 @@ def step_elements(
         st[11, i] = uff[i] if has_ff else 0.0
         z[i] = o[9]
         dhat[i] = o[10]
-        sliding[i] = pp
-        fresh[i] = fr
+        sliding[i] = o[15]
+        fresh[i] = o[14] != 0.0
     return ok
