@@ -21,6 +21,7 @@ measurement waits for the reading of its own stamp, so the run equals the offlin
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -60,6 +61,8 @@ def _node_supports(config: ControllerConfig) -> str | None:
 
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
+#: The interpreter's switch interval while the compiled step loads on its thread [s].
+LOAD_SWITCH_INTERVAL_S = 5e-4
 FAILURE = TransitionCallbackReturn.FAILURE
 
 
@@ -425,12 +428,19 @@ class ControllerNode(LifecycleNode):
         ).start()
 
     def _load_compiled(self, ready: threading.Event) -> None:
+        # The import holds the GIL between its own switch points: a short switch interval
+        # for its duration hands the GIL to the control loop within 0.5 ms, not 5 ms, each
+        # time the loop wants it (a lock-step plant otherwise waits for the first commands).
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(LOAD_SWITCH_INTERVAL_S)
         try:
             seconds = load_compiled()
         except Exception as exc:  # numba missing or broken: numpy goes on
             self.law_engine = f'numpy (compiled step failed: {exc})'
             self.get_logger().warning(f'compiled step unavailable, numpy goes on: {exc}')
             return
+        finally:
+            sys.setswitchinterval(interval)
         self._compiled_seconds = seconds
         ready.set()
 

@@ -317,8 +317,12 @@ def test_every_header_stamp_of_a_lockstep_bag_is_simulated_time(lockstep) -> Non
     assert {'/fsm/plant_sim', '/fsm/controller', '/fsm/vibration', '/fsm/analysis'} <= names
     for name, stamps in per_publisher.items():
         assert stamps, name
-        assert all(b >= a for a, b in itertools.pairwise(stamps)), (
-            f'{name}: stamps go back: {[(a, b) for a, b in itertools.pairwise(stamps) if b < a][:3]}'
+        # A stamp seen before is a re-send (the vibration source sends its lead again when
+        # the plant repeats a sample it waits on): drop those, the rest only moves forward.
+        seen: set[int] = set()
+        first = [t for t in stamps if not (t in seen or seen.add(t))]  # type: ignore[func-returns-value]
+        assert all(b > a for a, b in itertools.pairwise(first)), (
+            f'{name}: stamps go back: {[(a, b) for a, b in itertools.pairwise(first) if b <= a][:3]}'
         )
         top = last + (lead if name in ('/fsm/base_accel', '/fsm/vibration') else 0)
         assert min(stamps) >= 0, (name, min(stamps))
