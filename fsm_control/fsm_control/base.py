@@ -336,8 +336,7 @@ class ControlLaw(abc.ABC):
         fn, args, no_ff = self._kernel
         uff = self._uff_in
         held = self._u.copy()
-        if not self._started:
-            self._started = True  # per element in the step (`fresh`)
+        self._started = True  # the step starts each fresh element itself (`fresh`)
         if not fn(
             *args,
             y.reshape(-1),
@@ -349,14 +348,7 @@ class ControlLaw(abc.ABC):
             self._u[...] = held
             return self._hold_all()
         self.stats.saturated_samples += int(np.count_nonzero(self._sat))
-        i = self._hist_i
-        hy, hu, hv = self._hist_rows[i]
-        hy[...] = y
-        hu[...] = self._u_law
-        hv[...] = self._v
-        self._hist_i = i + 1 if i + 1 < HISTORY_SAMPLES else 0
-        if self._hist_n < HISTORY_SAMPLES:
-            self._hist_n += 1
+        self._push_history(y, self._u_law, self._v)
         return self._u
 
     # -- the interface -----------------------------------------------------------------------
@@ -640,6 +632,11 @@ class ControlLaw(abc.ABC):
         self._c[...] = c
         if uff is None:
             self._u_law[...] = u
+        self._push_history(y, u_law, v)
+        return u
+
+    def _push_history(self, y: FloatArray, u_law: FloatArray, v: FloatArray) -> None:
+        """This sample's row of the history ring (what a successor law warms up on)."""
         i = self._hist_i
         hy, hu, hv = self._hist_rows[i]
         hy[...] = y
@@ -648,7 +645,6 @@ class ControlLaw(abc.ABC):
         self._hist_i = i + 1 if i + 1 < HISTORY_SAMPLES else 0
         if self._hist_n < HISTORY_SAMPLES:
             self._hist_n += 1
-        return u
 
     def _all_states(self) -> list[FloatArray]:
         return [

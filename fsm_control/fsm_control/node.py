@@ -61,9 +61,9 @@ def _node_supports(config: ControllerConfig) -> str | None:
 
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
 #: The interpreter's switch interval while the compiled step loads on its thread [s].
 LOAD_SWITCH_INTERVAL_S = 5e-4
-FAILURE = TransitionCallbackReturn.FAILURE
 
 
 class ControllerNode(LifecycleNode):

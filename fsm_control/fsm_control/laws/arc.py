@@ -142,11 +142,11 @@ class ArcLaw(ControlLaw):
 
     def _kernel_addon(self) -> tuple[FloatArray, ...]:
         n = int(np.prod(self.shape))
-        bank = np.zeros((0, 2, 1, n))
+        f1, f2, vbuf, *_ = super()._kernel_addon()  # no filters: the skeleton's scratch
         return (
-            bank,
-            bank,
-            np.zeros((1, 1, n)),
+            f1,
+            f2,
+            vbuf,
             in_place(self._z, (n,)),
             in_place(self._dhat, (n,)),
             in_place(self._p, (n,)),

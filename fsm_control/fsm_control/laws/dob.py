@@ -132,13 +132,14 @@ class DobLaw(ControlLaw):
     def _kernel_addon(self) -> tuple[FloatArray, ...]:
         n = int(np.prod(self.shape))
         f1, f2 = self._f1.state, self._f2.state
+        _, _, _, z, _, sliding = super()._kernel_addon()  # no z or p: the skeleton's scratch
         return (
             in_place(f1, (len(f1), 2, 1, n)),
             in_place(f2, (len(f2), 2, 1, n)),
             in_place(self._vbuf, (self._lat + 1, 1, n)),
-            np.zeros(n),
+            z,
             in_place(self._dhat, (n,)),
-            np.zeros(n),
+            sliding,
         )
 
     @property
