@@ -130,6 +130,28 @@ def parse_cluster(text: str) -> ClusterSpec:
 
 
 @contextmanager
+def _environ_kept() -> Iterator[Callable[[], None]]:
+    """Keep this process's environment: a Nanny writes its pre-spawn variables into the
+    parent's `os.environ` (and leaves them there). numba re-reads `NUMBA_NUM_THREADS` at each
+    compile and refuses a value other than the one its threads started with, and every later
+    subprocess would inherit the workers' settings. Yields a restore function (also run on
+    exit: a Nanny that restarts a worker writes them again)."""
+    saved = dict(os.environ)
+
+    def restore() -> None:
+        for key in [k for k in os.environ if k not in saved]:
+            del os.environ[key]
+        for key, value in saved.items():
+            if os.environ.get(key) != value:
+                os.environ[key] = value
+
+    try:
+        yield restore
+    finally:
+        restore()
+
+
+@contextmanager
 def open_backend(spec: ClusterSpec | None) -> Iterator[Backend]:
     """The backend of `spec` (in-process for None); a local cluster is closed on exit."""
     if spec is None:
@@ -147,6 +169,7 @@ def open_backend(spec: ClusterSpec | None) -> Iterator[Backend]:
         threads = max(1, (os.cpu_count() or 1) // spec.local_workers)
         with (
             dask.config.set({**WORKER_CONFIG, f'{PRE_SPAWN}.NUMBA_NUM_THREADS': str(threads)}),
+            _environ_kept() as restore,
             LocalCluster(
                 n_workers=spec.local_workers,
                 threads_per_worker=1,
@@ -156,6 +179,7 @@ def open_backend(spec: ClusterSpec | None) -> Iterator[Backend]:
             ) as cluster,
             Client(cluster) as client,
         ):
+            restore()  # the workers are up: this process's own environment again
             yield DaskBackend(client, name=str(spec))
         return
     try:

@@ -324,7 +324,10 @@ class ControlLaw(abc.ABC):
                 dhat,
                 sliding,
             ),
-            np.zeros(n),
+            # The step's inputs (measured, reference, feedforward) are copied into arrays of
+            # the law's own: numba compiles one machine code per array type, and a caller's
+            # read-only or strided array would compile a second one (10-20 s) mid-run.
+            tuple(np.zeros((3, n))),
         )
 
     @property
@@ -333,17 +336,15 @@ class ControlLaw(abc.ABC):
         return self._kernel is not None
 
     def _step_compiled(self, y: FloatArray, r: FloatArray) -> FloatArray:
-        fn, args, no_ff = self._kernel
+        fn, args, (y_in, r_in, ff_in) = self._kernel
         uff = self._uff_in
+        y_in[...] = y.reshape(-1)
+        r_in[...] = r.reshape(-1)
+        if uff is not None:
+            ff_in[...] = uff.reshape(-1)
         held = self._u.copy()
         self._started = True  # the step starts each fresh element itself (`fresh`)
-        if not fn(
-            *args,
-            y.reshape(-1),
-            r.reshape(-1),
-            no_ff if uff is None else uff.reshape(-1),
-            uff is not None,
-        ):
+        if not fn(*args, y_in, r_in, ff_in, uff is not None):
             # as `_step`: unreachable with validated inputs; nothing non-finite leaves
             self._u[...] = held
             return self._hold_all()

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidHandle
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.lifecycle.node import LifecycleNodeMixin
 from sensor_msgs.msg import Imu
@@ -560,7 +561,27 @@ class ControllerNode(LifecycleNode):
             return False, None
         return False, latest[1]
 
+    def _take_queued_accels(self) -> None:
+        """Serve the readings already delivered but not yet taken. The executor serves each
+        ready subscription once per wait, timers first and the measurement before the
+        accelerometer, so on a busy computer a reading can sit queued behind a newer
+        measurement or a stale check that would give its sample up for missing."""
+        sub = self.sub_accel
+        if sub is None:
+            return
+        queued = []
+        try:
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    queued.append(taken[0])
+        except InvalidHandle:  # shutting down
+            return
+        for data in queued:
+            self._on_accel(data)
+
     def _unpark_stale(self) -> None:
+        if self.parked is not None:
+            self._take_queued_accels()
         parked = self.parked
         if parked is not None and time.monotonic() - parked[1] > self.accel_timeout:
             self.parked = None
@@ -571,6 +592,8 @@ class ControllerNode(LifecycleNode):
         if not self.active:
             self.inactive_samples += 1  # an inactive controller publishes no command
             return
+        if self.parked is not None and not give_up:
+            self._take_queued_accels()  # its reading may be queued behind this measurement
         parked = self.parked
         if parked is not None and not give_up:
             # a newer measurement: the parked one stops waiting for its reading (in order)
@@ -605,6 +628,9 @@ class ControllerNode(LifecycleNode):
             self._apply_pending()  # before the reading: a feedforward switched on uses it
         if not give_up and not self.tripped:
             wait, reading = self._reading_for(stamp)
+            if wait:
+                self._take_queued_accels()
+                wait, reading = self._reading_for(stamp)
             if wait:
                 self.parked = (data, time.monotonic())  # until its reading comes (bounded)
                 return

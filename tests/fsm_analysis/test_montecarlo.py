@@ -171,13 +171,17 @@ def test_in_process_local_cluster_and_address_give_identical_json() -> None:
         return dict(res.as_json()['modes'])
 
     ref = modes(InProcess())
+    environ = dict(os.environ)
     with open_backend(parse_cluster('local:2')) as backend:
         assert backend.name == 'local:2'
+        # the workers' settings stay theirs (a Nanny writes them into the parent's environ)
+        assert dict(os.environ) == environ
         assert modes(backend) == ref
         # each worker: its share of the cores for the compiled engine, no stack profiler
         seen = backend.client.run(_worker_settings)  # type: ignore[attr-defined]
         share = max(1, (os.cpu_count() or 1) // 2)
         assert list(seen.values()) == [(share, False)] * 2
+    assert dict(os.environ) == environ
     with (
         LocalCluster(
             n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None

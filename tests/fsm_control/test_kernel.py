@@ -200,3 +200,25 @@ def test_load_compiled_returns_and_leaves_a_working_step() -> None:
     sw = ModeSwitcher(config=ControllerConfig(mode='arc'), shape=(2,), compiled=True)
     u = sw.step(np.array([1e-4, -1e-4]))
     assert np.all(np.isfinite(u))
+
+
+def test_one_machine_code_whatever_arrays_the_caller_passes() -> None:
+    """numba compiles one machine code per argument type (a read-only or strided array is
+    another type): the law copies its inputs into arrays of its own, so a caller's arrays
+    never start a 10-20 s compile mid-run (the node's first samples in a fresh install)."""
+    from fsm_control import kernel
+
+    frozen = np.array([1e-4, -2e-4])
+    frozen.flags.writeable = False
+    strided = np.zeros((2, 2))[:, 0]
+    for shape in ((2,), (3, 2)):
+        for mode in ('pid', 'dob', 'arc'):
+            sw = ModeSwitcher(config=ControllerConfig(mode=mode), shape=shape, compiled=True)
+            many = shape != (2,)
+            sw.step(np.full(shape, 1e-4))  # reference None: the law's read-only zeros
+            sw.step(np.full(shape, 1e-4) if many else frozen, reference=np.zeros(shape))
+            if not many:
+                sw.step(strided, reference=frozen)
+                sw.step([1, 0], reference=[0, 0])  # integers, a list
+            assert sw.law.uses_compiled
+    assert len(kernel.step_elements.signatures) == 1
