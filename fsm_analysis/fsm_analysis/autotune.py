@@ -544,9 +544,9 @@ class _Evaluator:
 
 @dataclass(frozen=True, kw_only=True)
 class StartTask:
-    """One SLSQP search from one start (the unit of work of `tune` on a backend)."""
+    """One SLSQP search from one start (the unit of work of `tune` on a backend; the search
+    space, with the plant set, goes to each worker once)."""
 
-    space: _Space
     start: tuple[float, ...]
 
 
@@ -558,10 +558,9 @@ class StartResult:
     evaluations: int
 
 
-def run_start(task: StartTask) -> StartResult:
-    """Run one SLSQP search (wherever the backend puts it)."""
-    ev = _Evaluator(task.space)
-    sp = task.space
+def run_start(sp: _Space, task: StartTask) -> StartResult:
+    """Run one SLSQP search in `sp` (wherever the backend puts it)."""
+    ev = _Evaluator(sp)
     res = optimize.minimize(
         ev.objective,
         np.array(task.start),
@@ -613,8 +612,8 @@ def _search(
     if not starts:
         starts = sorted(points, key=ev.violation)[: problem.starts]
     starts += warm
-    tasks = [StartTask(space=space, start=tuple(s.tolist())) for s in starts]
-    results = backend.map(run_start, tasks)
+    tasks = [StartTask(start=tuple(s.tolist())) for s in starts]
+    results = backend.map_with(run_start, space, tasks)
     finals: list[FloatArray] = []
     for s, r in zip(starts, results, strict=True):
         finals += [np.array(r.final), s]

@@ -10,6 +10,7 @@ each with this suite installed). Dask is imported only when a cluster is asked f
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import re
@@ -22,6 +23,7 @@ from fsm_analysis.errors import ClusterError
 
 T = TypeVar('T')
 R = TypeVar('R')
+S = TypeVar('S')
 #: Called with (task index, its result) as each task finishes.
 Done = Callable[[int, Any], None]
 
@@ -47,6 +49,13 @@ class Backend(Protocol):
         """`[fn(t) for t in tasks]`, wherever they run."""
         ...
 
+    def map_with(
+        self, fn: Callable[[S, T], R], shared: S, tasks: Sequence[T], done: Done | None = None
+    ) -> list[R]:
+        """`[fn(shared, t) for t in tasks]`: `shared` (a large input every task reads) is
+        sent to each worker once, not with every task."""
+        ...
+
 
 @dataclass(frozen=True, kw_only=True)
 class InProcess:
@@ -63,6 +72,12 @@ class InProcess:
                 done(i, out[-1])
         return out
 
+    def map_with(
+        self, fn: Callable[[S, T], R], shared: S, tasks: Sequence[T], done: Done | None = None
+    ) -> list[R]:
+        """Run each task here, with `shared`."""
+        return self.map(functools.partial(fn, shared), tasks, done)
+
 
 class DaskBackend:
     """The tasks on a `dask.distributed` client's workers."""
@@ -78,9 +93,24 @@ class DaskBackend:
 
     def map(self, fn: Callable[[T], R], tasks: Sequence[T], done: Done | None = None) -> list[R]:
         """Submit every task, collect as they finish, return them in task order."""
-        as_completed = _distributed().as_completed
         # pure=False: two equal tasks are still two runs (a task is not a cache key).
-        futures = self.client.map(fn, list(tasks), pure=False)
+        return self._collect(self.client.map(fn, list(tasks), pure=False), done)
+
+    def map_with(
+        self, fn: Callable[[S, T], R], shared: S, tasks: Sequence[T], done: Done | None = None
+    ) -> list[R]:
+        """`shared` goes to every worker once (`scatter`); the tasks refer to it."""
+        handle = self.client.scatter(shared, broadcast=True, hash=False)
+        try:
+            futures = self.client.map(fn, [handle] * len(tasks), list(tasks), pure=False)
+            return self._collect(futures, done)
+        finally:
+            handle.release()
+
+    @staticmethod
+    def _collect(futures: list[Any], done: Done | None) -> list[Any]:
+        """The futures' results in task order, `done` called as each finishes."""
+        as_completed = _distributed().as_completed
         index = {f.key: i for i, f in enumerate(futures)}
         out: list[Any] = [None] * len(futures)
         for fut, result in as_completed(futures, with_results=True):
