@@ -191,8 +191,8 @@ class MirrorPlant:
             self._noise_pos += m
             if self._ar:
                 state = self._ar_state.T  # (lanes, axes) view of the (axes, lanes) state
-                for i in range(m):  # the recursion of _next_noise, sample by sample
-                    state = self._ar * state + self._ar_gain * w[..., i]
+                for i in range(m):
+                    state = self._colored(state, w[..., i])
                     out[..., done + i] = lane_scale * state
                 self._ar_state = np.ascontiguousarray(state.T)
             else:
@@ -251,12 +251,18 @@ class MirrorPlant:
         self._noise_buf = buf
         self._noise_pos = 0
 
+    def _colored(self, state: FloatArray, w: FloatArray) -> FloatArray:
+        """One sample of the coloured noise's first-order recursion (unit variance), for
+        the per-sample step and `noise_block` alike (any layout: the gains are scalars)."""
+        out: FloatArray = self._ar * state + self._ar_gain * w
+        return out
+
     def _next_noise(self) -> FloatArray:
         self._refill()
         w = self._noise_buf[:, self._noise_pos].T  # (axes, lanes)
         self._noise_pos += 1
         if self._ar:
-            self._ar_state = self._ar * self._ar_state + self._ar_gain * w
+            self._ar_state = self._colored(self._ar_state, w)
             return self._sigma * self._ar_state
         out: FloatArray = self._sigma * w
         return out
