@@ -40,7 +40,7 @@ from typing import IO, Any
 import numpy as np
 
 from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
-from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError, integer
+from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError, integer, non_negative
 from fsm_msgs_py.commandline import error as commandline_error
 from fsm_runtime import markers, shim
 
@@ -271,19 +271,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         '--duration',
-        type=_seconds,
+        type=non_negative,
         default=None,
         help="stop this many seconds after the run started (the plant's first sample)",
     )
     p.add_argument(
         '--start-timeout',
-        type=_seconds,
+        type=non_negative,
         default=START_TIMEOUT_S,
         help=f'give up when the graph is not running this long after launch (default {START_TIMEOUT_S:g} s; exit 2)',
     )
     p.add_argument(
         '--stop-timeout',
-        type=_seconds,
+        type=non_negative,
         default=STOP_TIMEOUT_S,
         help=f'longest the stop may take while the nodes make progress (default {STOP_TIMEOUT_S:g} s)',
     )
@@ -387,18 +387,6 @@ def lockstep_rate(plant_log: str) -> tuple[int, float] | None:
     if t0 is None or t1 is None or t1 <= t0 or samples <= 0:
         return None
     return samples, samples / (t1 - t0)
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f'not a number of seconds: {text!r}'
-        raise argparse.ArgumentTypeError(msg) from None
-    if not value >= 0 or value == float('inf'):
-        msg = f'must be a finite number of seconds >= 0, got {text}'
-        raise argparse.ArgumentTypeError(msg)
-    return value
 
 
 def _cpus(text: str) -> tuple[int, ...]:

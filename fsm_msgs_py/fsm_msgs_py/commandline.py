@@ -68,17 +68,26 @@ def integer(minimum: int) -> Callable[[str], int]:
     return parse
 
 
-def positive(text: str) -> float:
-    """argparse type: a finite number > 0."""
+def _finite(text: str, ok: Callable[[float], bool], bound: str) -> float:
     try:
         value = float(text)
     except ValueError:
         msg = f'expected a number, got {text!r}'
         raise argparse.ArgumentTypeError(msg) from None
-    if not (math.isfinite(value) and value > 0):
-        msg = f'must be a finite number > 0, got {text}'
+    if not (math.isfinite(value) and ok(value)):
+        msg = f'must be a finite number {bound}, got {text}'
         raise argparse.ArgumentTypeError(msg)
     return value
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    return _finite(text, lambda v: v > 0, '> 0')
+
+
+def non_negative(text: str) -> float:
+    """argparse type: a finite number >= 0 (a duration or a timeout that may be 0)."""
+    return _finite(text, lambda v: v >= 0, '>= 0')
 
 
 def error(prog: str, message: str) -> None:

@@ -157,6 +157,16 @@ def test_nodes_that_never_become_ready_are_named(tmp_path, monkeypatch, capsys) 
     assert time.monotonic() - t0 < 30
 
 
+@pytest.mark.parametrize('flag', ['--duration', '--start-timeout', '--stop-timeout'])
+@pytest.mark.parametrize('value', ['-1', 'inf', 'nan', 'soon'])
+def test_a_bad_number_of_seconds_is_one_line_and_exit_2(flag, value, capsys) -> None:
+    assert launch.main([flag, value]) == 2  # before anything starts
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert flag in err
+    assert ('expected a number' if value == 'soon' else 'must be a finite number >= 0') in err
+
+
 def _sched(pid: int) -> tuple[int, int]:
     return os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority
 
