@@ -23,7 +23,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -33,6 +32,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
+from waiting import wait_for
 
 from fsm_analysis.bag_analysis import analyze_bag
 from fsm_analysis.experiment import run_experiment
@@ -72,17 +72,6 @@ def _kit() -> ModuleType:
 
 
 KIT = _kit()
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    msg = f'timed out after {timeout:g} s waiting for {what}'
-    raise AssertionError(msg)
 
 
 def recorder_argv(bag: Path, *overrides: str) -> list[str]:

@@ -13,13 +13,13 @@ import shutil
 import signal
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from fsm_analysis.bag_analysis import analyze_bag
 from fsm_analysis.engine import Trace, simulate
@@ -45,17 +45,6 @@ from fsm_vibration import Coupling, VibrationSource
 BIN = Path(sys.executable).parent
 ENV = dict(os.environ)
 DT_NS = 200_000
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    msg = f'timed out after {timeout:g} s waiting for {what}'
-    raise AssertionError(msg)
 
 
 @pytest.fixture(scope='module')

@@ -9,10 +9,10 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from waiting import wait_for
 
 from fsm_bringup import foxglove_layout
 from fsm_bringup.foxglove_bridge import FORWARDED, SAMPLED
@@ -30,15 +30,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         return int(s.getsockname()[1])
-
-
-def _wait(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
 
 
 def _log(logs: Path, node: str) -> str:
@@ -59,8 +50,8 @@ def test_the_official_client_subscribes_decodes_and_tunes_through_the_bridge(
     run = procs.start(
         [str(BIN / 'fsm-launch'), '--foxglove', str(port), '--log-dir', str(logs)], name='launch'
     )
-    _wait(lambda: markers.RUN_STARTED in _log(logs, 'plant_sim'), 60, 'the run to start')
-    _wait(lambda: 'foxglove bridge ready' in _log(logs, 'foxglove_bridge'), 60, 'the bridge')
+    wait_for(lambda: markers.RUN_STARTED in _log(logs, 'plant_sim'), 60, 'the run to start')
+    wait_for(lambda: 'foxglove bridge ready' in _log(logs, 'foxglove_bridge'), 60, 'the bridge')
     client = subprocess.run(
         [node, str(CLIENT / 'client.mjs'), f'ws://127.0.0.1:{port}', '/fsm/controller'],
         capture_output=True,

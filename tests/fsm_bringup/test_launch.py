@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from fsm_bag import open_bag, read_vector3
 from fsm_bringup import launch
@@ -30,15 +31,6 @@ def _fsm_bag(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def _wait(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
-
-
 def _running(logs: Path) -> bool:
     plant = logs / 'plant_sim.log'
     return plant.exists() and markers.RUN_STARTED in plant.read_text(errors='replace')
@@ -53,7 +45,7 @@ def test_a_killed_recorder_fails_the_launch_and_the_bag_says_it_was_cut(procs, t
     run = procs.start(
         [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
     )
-    _wait(lambda: _running(logs), 60, 'the run to start')
+    wait_for(lambda: _running(logs), 60, 'the run to start')
     time.sleep(2.5)  # a flush or two of the recorder (flush_interval_s 1)
     pids = _pids(procs, run)
     os.kill(pids['analysis'], signal.SIGKILL)
@@ -87,7 +79,7 @@ def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tm
     run = procs.start(
         [str(BIN / 'fsm-launch'), '--record', str(bag), '--log-dir', str(logs)], name='launch'
     )
-    _wait(lambda: _running(logs), 60, 'the run to start')
+    wait_for(lambda: _running(logs), 60, 'the run to start')
     recorder = _pids(procs, run)['analysis']
     os.kill(recorder, signal.SIGSTOP)
 
@@ -99,7 +91,7 @@ def test_a_recorder_that_falls_behind_slows_the_loop_and_loses_nothing(procs, tm
             for n in ('plant_sim', 'controller')
         )
 
-    _wait(paced, 60, 'the loop to wait for the stopped recorder')
+    wait_for(paced, 60, 'the loop to wait for the stopped recorder')
     os.kill(recorder, signal.SIGCONT)
     run.send_signal(signal.SIGINT)
     assert run.wait(timeout=90) == 0, procs.output(run)
@@ -183,7 +175,7 @@ def test_rt_runs_the_loop_under_sched_fifo_with_locked_memory(procs, tmp_path) -
         [str(BIN / 'fsm-launch'), '--rt', '--log-dir', str(logs), '--duration', '30'],
         name='launch',
     )
-    _wait(lambda: _running(logs), 60, 'the run to start')
+    wait_for(lambda: _running(logs), 60, 'the run to start')
     pids = _pids(procs, run)
     want = {'plant_sim': 80, 'controller': 80, 'vibration': 70}
     for name, priority in want.items():
@@ -196,7 +188,7 @@ def test_rt_runs_the_loop_under_sched_fifo_with_locked_memory(procs, tmp_path) -
         # through the launcher: the line may trail the scheduling change seen above
         line = f'real time: fifo {priority}, memory locked, gc freeze'
         log = logs / f'{name}.log'
-        _wait(lambda log=log, line=line: line in log.read_text(), 20, f'{name}: {line}')
+        wait_for(lambda log=log, line=line: line in log.read_text(), 20, f'{name}: {line}')
     run.send_signal(signal.SIGINT)
     assert run.wait(timeout=60) == 0, procs.output(run)
 
@@ -250,7 +242,7 @@ def test_no_activate_leaves_the_controller_inactive_until_a_manager_activates_it
         ],
         name='launch',
     )
-    _wait(lambda: _running(logs), 60, 'the run to start')
+    wait_for(lambda: _running(logs), 60, 'the run to start')
 
     def ctl(action: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import waiting
 import yaml
 
 
@@ -58,12 +59,7 @@ class Listener:
             return list(self.messages.get(topic, []))
 
     def wait_for(self, cond: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if cond():
-                return
-            time.sleep(0.02)
-        pytest.fail(f'timed out after {timeout:g} s waiting for {what}')
+        waiting.wait_for(cond, timeout, what, poll=0.02)
 
     def close(self) -> None:
         self._stop.set()
