@@ -17,7 +17,7 @@ import argparse
 import contextlib
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import yaml
@@ -77,15 +77,37 @@ def _target(namespace: str, node_name: str) -> str:
     return node_name if node_name.startswith('/') else f'{ns}/{node_name}'
 
 
-def _lifecycle(args: argparse.Namespace) -> int:
-    """`fsm-ctl lifecycle NODE ACTION`: one transition, or the state, through the services."""
+@contextlib.contextmanager
+def _session() -> Iterator[Any]:
+    """The command's one rclpy node (no parameter services of its own), ended on exit."""
     import rclpy
-    from lifecycle_msgs.srv import ChangeState, GetState
 
-    target = _target(args.namespace, args.node)
     rclpy.init(args=['fsm_ctl'])
     node = rclpy.create_node('fsm_ctl', start_parameter_services=False)
     try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _answer(node: Any, future: Any, target: str, timeout: float) -> Any:
+    """The result of a service call, or exit EXIT_UNREACHABLE when `target` does not answer."""
+    import rclpy
+
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    if not future.done() or future.result() is None:
+        print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
+        raise SystemExit(EXIT_UNREACHABLE)
+    return future.result()
+
+
+def _lifecycle(args: argparse.Namespace) -> int:
+    """`fsm-ctl lifecycle NODE ACTION`: one transition, or the state, through the services."""
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    target = _target(args.namespace, args.node)
+    with _session() as node:
         get = node.create_client(GetState, f'{target}/get_state')
         change = node.create_client(ChangeState, f'{target}/change_state')
         if not (
@@ -100,12 +122,7 @@ def _lifecycle(args: argparse.Namespace) -> int:
             return EXIT_UNREACHABLE
 
         def call(client: Any, request: Any) -> Any:
-            future = client.call_async(request)
-            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-            if not future.done() or future.result() is None:
-                print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
-                raise SystemExit(EXIT_UNREACHABLE)
-            return future.result()
+            return _answer(node, client.call_async(request), target, args.timeout)
 
         state = call(get, GetState.Request()).current_state.label
         if args.action == 'state':
@@ -130,9 +147,6 @@ def _lifecycle(args: argparse.Namespace) -> int:
             return EXIT_REJECTED
         print(f'{target}: {state} -> {now}')
         return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -171,7 +185,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.cmd == 'lifecycle':
         return _lifecycle(args)
 
-    import rclpy
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
@@ -184,9 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         param = getattr(args, 'param', None)
         text = getattr(args, 'value', None)
     target = _target(args.namespace, node_name)
-    rclpy.init(args=['fsm_ctl'])
-    node = rclpy.create_node('fsm_ctl', start_parameter_services=False)
-    try:
+    with _session() as node:
         client = AsyncParameterClient(node, target)
         if not client.wait_for_services(timeout_sec=args.timeout):
             print(
@@ -196,11 +207,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_UNREACHABLE
 
         def call(future: Any) -> Any:
-            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-            if not future.done() or future.result() is None:
-                print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
-                raise SystemExit(EXIT_UNREACHABLE)
-            return future.result()
+            return _answer(node, future, target, args.timeout)
 
         def current_of(name: str) -> tuple[bool, Any]:
             """(exists, value); a declared parameter without a value (an empty array) is []."""
@@ -238,9 +245,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_REJECTED
         print(f'{target}: {param} = {value!r}')
         return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
