@@ -6,6 +6,7 @@ python bench/blas_threads.py      # run directly, not through a console entry: t
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
@@ -14,6 +15,9 @@ from fsm_analysis.scenario import load_scenario
 
 
 def main() -> int:
+    argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    ).parse_args()  # no options: the environment chooses the pool
     sc = load_scenario('paper-vibration')
     predict(sc, 'dob')  # warm up
     t0 = time.perf_counter()

@@ -42,7 +42,7 @@ VIEWER = Path(__file__).parents[1] / 'tests' / 'fsm_bringup' / 'foxglove_client'
 PING = textwrap.dedent("""
     import sys, time, rclpy, rclpy.executors
     from geometry_msgs.msg import Vector3Stamped
-    from fsm_runtime import qos_profiles as qos, spin as runtime
+    from fsm_runtime import qos_profiles, spin as runtime
     role, n, raw = sys.argv[1], int(sys.argv[2]), sys.argv[3] == 'raw'
     rclpy.init()
     node = rclpy.create_node('bench_' + role)
