@@ -9,6 +9,7 @@
 
     python bench/graph.py [--json PATH] [--realtime-s 30] [--samples 20000] [--record]
     python bench/graph.py --realtime [--realtime-s 60] [--rates 1000,5000] [--busy 0,1]
+                          [--law-engine compiled|numpy]
     python bench/graph.py --foxglove [--repeat 3] [--samples 20000]
 
 `--foxglove` runs only the lock-step graph without and with the Foxglove bridge and a viewer
@@ -212,7 +213,9 @@ def foxglove_matrix(samples: int, repeat: int) -> dict[str, Any]:
     return doc
 
 
-def realtime(seconds: float, rate: float, *, rt: bool = False, busy: int = 0) -> dict[str, float]:
+def realtime(
+    seconds: float, rate: float, *, rt: bool = False, busy: int = 0, law_engine: str = 'compiled'
+) -> dict[str, float]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
@@ -249,6 +252,7 @@ def realtime(seconds: float, rate: float, *, rt: bool = False, busy: int = 0) ->
             'pid.i': 500.0,
             'pid.d': 0.0,
             'dob.q_cutoff_hz': 50.0,
+            'law_engine': law_engine,
         }
         params = {'plant_sim': {'rate_hz': rate, 'duration_s': seconds}, 'controller': ctl}
         hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(busy)]
@@ -283,14 +287,18 @@ def realtime(seconds: float, rate: float, *, rt: bool = False, busy: int = 0) ->
     return out
 
 
-def realtime_matrix(seconds: float, rates: list[float], loads: list[int]) -> list[dict[str, Any]]:
+def realtime_matrix(
+    seconds: float, rates: list[float], loads: list[int], law_engine: str = 'compiled'
+) -> list[dict[str, Any]]:
     """Every rate x load x (no --rt, --rt); prints the table the docs show."""
     rows = []
     for rate in rates:
         for load in loads:
             for rt in (False, True):
-                got = realtime(seconds, rate, rt=rt, busy=load)
-                rows.append({'rate_hz': rate, 'busy': load, 'rt': rt, **got})
+                got = realtime(seconds, rate, rt=rt, busy=load, law_engine=law_engine)
+                rows.append(
+                    {'rate_hz': rate, 'busy': load, 'rt': rt, 'law_engine': law_engine, **got}
+                )
                 print(
                     f'  {rate:5.0f} Hz, {load} busy, {"--rt" if rt else "no rt"}: '
                     + ', '.join(f'{k} {v:.1f}' for k, v in sorted(got.items())),
@@ -326,6 +334,12 @@ def main() -> int:
     p.add_argument('--realtime', action='store_true', help='only the real-time matrix')
     p.add_argument('--rates', default='1000,5000', help='real-time matrix: rates [Hz]')
     p.add_argument('--busy', default='0,1', help='real-time matrix: busy-process counts')
+    p.add_argument(
+        '--law-engine',
+        choices=('compiled', 'numpy'),
+        default='compiled',
+        help="real-time matrix: the controller's law_engine",
+    )
     p.add_argument('--foxglove', action='store_true', help='only: without / with the bridge')
     p.add_argument('--repeat', type=int, default=3, help='--foxglove: runs of each')
     args = p.parse_args()
@@ -341,6 +355,7 @@ def main() -> int:
             args.realtime_s,
             [float(r) for r in args.rates.split(',')],
             [int(b) for b in args.busy.split(',')],
+            args.law_engine,
         )
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
