@@ -40,6 +40,7 @@ from typing import IO, Any
 import numpy as np
 
 from fsm_bringup.paramfile import merge, node_params, read_ros_yaml, to_ros_yaml
+from fsm_msgs_py import topics
 from fsm_msgs_py.commandline import EXIT_USAGE, Parser, UsageError, integer, non_negative
 from fsm_msgs_py.commandline import error as commandline_error
 from fsm_runtime import markers, shim
@@ -357,6 +358,16 @@ def _node_list(text: str) -> tuple[str, ...]:
     return names
 
 
+#: The streams stamped with the plant's samples: a cycle the plant missed is a gap in each.
+PLANT_STAMPED = (topics.MEASURED, topics.ACCELEROMETER, topics.COMMAND, topics.CONTROLLER_STATE)
+
+
+def missed_cycles(plant_log: str) -> int:
+    """The cycles a real-time plant says it missed, from its stop line (0 without one)."""
+    found = markers.MISSED_CYCLES.findall(plant_log)
+    return int(found[-1]) if found else 0
+
+
 def lockstep_rate(plant_log: str) -> tuple[int, float] | None:
     """(samples, samples per second) of a lock-step run, from the plant's log: its start
     marker and its last line, each with the log's own timestamp (None if either is missing)."""
@@ -443,6 +454,12 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, dict[str, Any]], Path]:
         per_node['controller']['autostart'] = 'inactive'
     if args.no_vibration:
         per_node['plant_sim']['disturbance'] = 'none'
+    if per_node['plant_sim'].get('time_mode', 'lockstep') == 'realtime' and args.record is None:
+        # A free-running loop takes the newest sample, as the plant's own subscriptions do:
+        # sensor-data QoS, the newest accelerometer reading, a state built while anyone
+        # listens. Lossless (for a complete bag), the controller builds every state whoever
+        # listens yet, which at 5 kHz nearly doubled the measurement-to-command latency.
+        per_node['controller'].setdefault('lossless', False)
     if args.record is not None:
         per_node['analysis']['output'] = str(args.record)
         # it takes what is in flight at the stop for as long as it makes progress
@@ -536,9 +553,14 @@ def check_bag(
     namespace: str,
     streams: Sequence[str] = (),
     lockstep: bool = True,
+    missed_cycles: int = 0,
 ) -> BagCheck:
     """Is the bag the whole run? Counts per topic, what the recorder reported missing, and
-    (lock-step) whether every sample of the run has its command, state and acceleration."""
+    (lock-step) whether every sample of the run has its command, state and acceleration.
+
+    Real time: the recorder infers missing samples from gaps in the stamps, and a tick the
+    plant missed (`missed_cycles`, from its stop line) is such a gap in every stream stamped
+    with the plant's samples without being a loss; up to that many are not counted."""
     from fsm_bag import BagError, bag_info, open_bag
     from fsm_msgs_py.cdr import header_stamps
 
@@ -552,7 +574,14 @@ def check_bag(
         info = bag_info(path)
     except BagError as exc:
         return BagCheck(lines=(*problems, f'bag {path}: {exc}'), complete=False)
-    missing = info.missing
+    missing = dict(info.missing)
+    excused: dict[str, int] = {}
+    if missed_cycles > 0:
+        ns = '/' + namespace.strip('/')
+        for name in (f'{ns}/{spec.name}' for spec in PLANT_STAMPED):
+            if missing.get(name):
+                excused[name] = min(missing[name], missed_cycles)
+                missing[name] -= excused[name]
     counts = {t.name: t.count for t in info.topics}
     lacking: dict[str, int] = {}
     if lockstep and counts.get(measured) and info.message_count <= CROSS_CHECK_MAX:
@@ -562,11 +591,17 @@ def check_bag(
                 got = header_stamps(bag.topic_data(name)[1]) if name in bag.topics else run[:0]
                 lacking[name] = int(np.setdiff1d(run, got).size)
     lines = [f'bag {path}: {info.message_count} messages, {info.status}']
+    if missed_cycles > 0:
+        lines.append(
+            f'  the real-time plant missed {missed_cycles} cycles (samples it never made, '
+            'not losses)'
+        )
     for t in info.topics:
         lost = missing.get(t.name)
         lines.append(
             f'  {t.name}: {t.count} messages'
             + (f', {lost} missing' if lost else (', none missing' if lost == 0 else ''))
+            + (f' ({excused[t.name]} gaps: missed cycles)' if excused.get(t.name) else '')
             + (
                 f', {lacking[t.name]} samples of the run not in the bag'
                 if lacking.get(t.name)
@@ -582,7 +617,7 @@ def check_bag(
             problems.append(f'{name}: {lacking[name]} samples of the run not in the bag')
     if any(missing.values()):
         problems.append(f'{sum(missing.values())} samples missing')
-    if not missing and recorder is not None and not recorder.killed:
+    if not info.missing and recorder is not None and not recorder.killed:
         problems.append('the recorder did not report its losses')
     return BagCheck(lines=(*lines, *problems), complete=not problems)
 
@@ -711,6 +746,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             namespace=ns,
             streams=expected_streams(per_node, ns),
             lockstep=lockstep,
+            missed_cycles=0 if lockstep or plant is None else missed_cycles(plant.output()),
         )
         for line in check.lines:
             print(f'fsm-launch: {line}')

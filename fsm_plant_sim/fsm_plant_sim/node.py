@@ -371,8 +371,9 @@ class PlantNode(Node):
 
     def close(self) -> None:
         """Log the totals."""
+        missed = '' if self.lockstep else f', {self.missed_cycles} cycles missed'
         self.get_logger().info(
-            f'plant stopped at sample {self.plant.k} ({self.plant.k * self.dt:.3f} s)'
+            f'plant stopped at sample {self.plant.k} ({self.plant.k * self.dt:.3f} s{missed})'
         )
 
 

@@ -14,5 +14,8 @@ from typing import Final
 
 READY: Final = re.compile(r'\bready: ')
 RUN_STARTED: Final = 'graph complete: starting'
+#: In a real-time plant's stop line: `<m> cycles missed` (ticks it never made: a tick k
+#: periods late stands for k - 1), so a launcher does not take them for samples lost.
+MISSED_CYCLES: Final = re.compile(r'\b(\d+) cycles missed\b')
 #: `drained <n> messages` (n = messages written to the bag so far).
 DRAINED: Final = re.compile(r'\bdrained (\d+) messages')

@@ -159,6 +159,53 @@ def test_a_bad_number_of_seconds_is_one_line_and_exit_2(flag, value, capsys) -> 
     assert ('expected a number' if value == 'soon' else 'must be a finite number >= 0') in err
 
 
+#: The real-time benchmark's timing set-up (bench/graph.py): the paper's 5-kHz gains do not
+#: hold the mirror at 1 kHz, a slow integral loop does; no vibration (beyond 500 Hz).
+REALTIME_1KHZ = """
+/fsm/plant_sim:
+  ros__parameters: {rate_hz: 1000.0, duration_s: 3.0}
+/fsm/controller:
+  ros__parameters:
+    rate_hz: 1000.0
+    velocity.cutoff_hz: 200.0
+    pid.d_cutoff_hz: 200.0
+    feedback.alpha: 0.0
+    pid.p: 0.0
+    pid.i: 500.0
+    pid.d: 0.0
+"""
+
+
+@pytest.mark.slow
+def test_a_real_time_run_free_runs_on_the_wall_clock_and_is_answered(procs, tmp_path) -> None:
+    """--time-mode realtime end to end, recorded: the plant ticks at 1 kHz of wall time
+    whoever answers, the controller answers every tick it made, and the launcher does not
+    take the cycles the plant missed (gaps in every stamp stream) for samples lost."""
+    params, bag, logs = tmp_path / 'rt.yaml', tmp_path / 'bag', tmp_path / 'logs'
+    params.write_text(REALTIME_1KHZ)
+    argv = [str(BIN / 'fsm-launch'), '--time-mode', 'realtime', '--no-vibration']
+    run = procs.start(
+        [*argv, '--params', str(params), '--record', str(bag), '--log-dir', str(logs)],
+        name='launch',
+    )
+    assert run.wait(timeout=120) == 0, procs.output(run)
+    with open_bag(bag) as b:
+        stamps = np.unique(read_vector3(b, '/fsm/measured').stamp_ns)
+        commands = np.unique(read_vector3(b, '/fsm/command').stamp_ns)
+    ticks = np.diff(stamps)
+    assert abs(float(np.median(ticks)) - 1e6) < 0.05e6  # 1 kHz
+    assert 2.5e9 < stamps[-1] - stamps[0] < 3.5e9  # the plant's 3 s
+    assert np.setdiff1d(stamps[:-1], commands).size == 0  # every tick made is answered
+    plant = (logs / 'plant_sim.log').read_text()
+    missed = launch.missed_cycles(plant)
+    assert re.search(rf'plant stopped at sample \d+ \(\d+\.\d+ s, {missed} cycles missed\)', plant)
+    gaps = int(np.sum(np.maximum(np.round(ticks / 1e6) - 1, 0)))
+    assert gaps <= missed  # what the stamps lack, the plant says it never made
+    out = procs.output(run)
+    if missed:
+        assert f'the real-time plant missed {missed} cycles' in out, out
+
+
 def _sched(pid: int) -> tuple[int, int]:
     return os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority
 

@@ -96,3 +96,30 @@ def test_the_lockstep_rate_comes_from_the_plants_own_log_times() -> None:
     stopped = log.replace('simulated 10000 samples (2 s): done', 'plant stopped at sample 5000')
     assert lockstep_rate(stopped) == (5000, 5000 / 4.0)
     assert lockstep_rate(log.splitlines()[0]) is None  # a run that never started
+
+
+def _prepared(tmp_path: Path, *argv: str) -> dict:
+    from fsm_bringup.launch import build_parser, prepare
+
+    per_node, _ = prepare(build_parser().parse_args([*argv, '--log-dir', str(tmp_path)]))
+    return per_node
+
+
+def test_a_real_time_controller_takes_the_newest_sample_unless_told_otherwise(
+    tmp_path: Path,
+) -> None:
+    """Free-running without a recording, the controller is not lossless (as the plant's
+    subscriptions are not): lossless, it builds every state whoever listens, which nearly
+    doubled a 5-kHz loop's measurement-to-command latency (docs/benchmarks.md)."""
+    assert 'lossless' not in _prepared(tmp_path)['controller']  # lock-step: the default, True
+    assert _prepared(tmp_path, '--time-mode', 'realtime')['controller']['lossless'] is False
+    own = tmp_path / 'own.yaml'
+    own.write_text('/fsm/controller:\n  ros__parameters:\n    lossless: true\n')
+    args = ('--time-mode', 'realtime', '--params', str(own))
+    assert _prepared(tmp_path, *args)['controller']['lossless'] is True
+    by_file = tmp_path / 'rt.yaml'
+    by_file.write_text('/fsm/plant_sim:\n  ros__parameters:\n    time_mode: realtime\n')
+    assert _prepared(tmp_path, '--params', str(by_file))['controller']['lossless'] is False
+    # a recording wants every state and sample: lossless, whatever the latency costs
+    recorded = _prepared(tmp_path, '--time-mode', 'realtime', '--record', str(tmp_path / 'b'))
+    assert 'lossless' not in recorded['controller']
