@@ -21,6 +21,7 @@ measurement waits for the reading of its own stamp, so the run equals the offlin
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 import time
@@ -434,7 +435,8 @@ class ControllerNode(LifecycleNode):
         # time the loop wants it (a lock-step plant otherwise waits for the first commands).
         # Under rt.policy fifo/rr this thread inherited the loop's policy: it gives it up, so
         # the loop preempts it for the CPU (the switch interval bounds the wait for the GIL).
-        realtime.leave_realtime()
+        with contextlib.suppress(OSError):  # not lowered: the load only competes harder
+            realtime.leave_realtime()
         interval = sys.getswitchinterval()
         sys.setswitchinterval(LOAD_SWITCH_INTERVAL_S)
         try:
