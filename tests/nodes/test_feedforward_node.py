@@ -73,7 +73,10 @@ def test_bad_accelerometer_readings_drop_the_feedforward_not_the_feedback(
             'mode': 'pid',
             'feedforward.mode': 'fixed',
             'feedforward.fixed.gain': [0.01, 0.01],
-            'accelerometer_timeout': 0.02,
+            # a reading that never comes is given up when the next measurement arrives (1 ms
+            # later here); the wall-clock bound only ends a wait nobody else ends, and a tight
+            # one gives up readings DDS has not delivered yet on a busy computer
+            'accelerometer_timeout': 0.2,
         },
     )
     pub_m = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
