@@ -49,7 +49,7 @@ def test_bad_yaml_is_one_line_with_the_place(tmp_path: Path) -> None:
     [
         (['fsm-launch', '--duration', '-1'], 'argument --duration: must be a finite number'),
         (['fsm-launch', '--foxglove', '0'], 'argument --foxglove: must be >= 1, got 0'),
-        (['fsm-launch', '--stop-timeout', 'soon'], "not a number of seconds: 'soon'"),
+        (['fsm-launch', '--stop-timeout', 'soon'], "--stop-timeout: expected a number, got 'soon'"),
         (
             ['fsm-ctl', '--timeout', 'x', 'mode', 'arc'],
             "argument --timeout: expected a number, got 'x'",
