@@ -17,7 +17,8 @@ import argparse
 import contextlib
 import os
 import sys
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import yaml
@@ -91,15 +92,31 @@ def _session() -> Iterator[Any]:
         rclpy.try_shutdown()
 
 
-def _answer(node: Any, future: Any, target: str, timeout: float) -> Any:
-    """The result of a service call, or exit EXIT_UNREACHABLE when `target` does not answer."""
+#: A parameter request unanswered this long is sent again (DDS can lose the first request
+#: or its response while the service's reader and writer still match the client's).
+RESEND_S = 2.0
+
+
+def _answer(
+    node: Any, send: Callable[[], Any], target: str, timeout: float, *, resend: bool
+) -> Any:
+    """The result of the service call `send()` starts, or exit EXIT_UNREACHABLE when `target`
+    does not answer within `timeout`; `resend` (idempotent requests only) calls `send()`
+    again every RESEND_S meanwhile."""
     import rclpy
 
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
-    if not future.done() or future.result() is None:
-        print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
-        raise SystemExit(EXIT_UNREACHABLE)
-    return future.result()
+    deadline = time.monotonic() + timeout
+    while True:
+        future = send()
+        left = deadline - time.monotonic()
+        rclpy.spin_until_future_complete(
+            node, future, timeout_sec=max(0.0, min(left, RESEND_S) if resend else left)
+        )
+        if future.done() and future.result() is not None:
+            return future.result()
+        if not resend or time.monotonic() >= deadline:
+            print(f'fsm-ctl: {target} did not answer', file=sys.stderr)
+            raise SystemExit(EXIT_UNREACHABLE)
 
 
 def _lifecycle(args: argparse.Namespace) -> int:
@@ -122,7 +139,10 @@ def _lifecycle(args: argparse.Namespace) -> int:
             return EXIT_UNREACHABLE
 
         def call(client: Any, request: Any) -> Any:
-            return _answer(node, client.call_async(request), target, args.timeout)
+            # once: a transition sent twice could be taken twice
+            return _answer(
+                node, lambda: client.call_async(request), target, args.timeout, resend=False
+            )
 
         state = call(get, GetState.Request()).current_state.label
         if args.action == 'state':
@@ -206,21 +226,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             return EXIT_UNREACHABLE
 
-        def call(future: Any) -> Any:
-            return _answer(node, future, target, args.timeout)
+        def call(send: Callable[[], Any]) -> Any:
+            # gets, lists and sets to a value are idempotent: sent again while unanswered
+            return _answer(node, send, target, args.timeout, resend=True)
 
         def current_of(name: str) -> tuple[bool, Any]:
             """(exists, value); a declared parameter without a value (an empty array) is []."""
-            got = call(client.get_parameters([name])).values
+            got = call(lambda: client.get_parameters([name])).values
             if got and got[0].type != 0:
                 return True, _value_of(got[0])
-            desc = call(client.describe_parameters([name])).descriptors
+            desc = call(lambda: client.describe_parameters([name])).descriptors
             if desc and desc[0].type in ARRAY_TYPES:
                 return True, []
             return False, None
 
         if args.cmd == 'list':
-            res = call(client.list_parameters([], 0))
+            res = call(lambda: client.list_parameters([], 0))
             try:
                 for n in sorted(res.result.names):
                     print(f'{n}: {current_of(n)[1]!r}', flush=True)
@@ -239,7 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (ValueError, yaml.YAMLError) as exc:
             print(f'fsm-ctl: bad value for {param}: {exc}', file=sys.stderr)
             return EXIT_REJECTED
-        result = call(client.set_parameters([Parameter(param, value=value)])).results[0]
+        result = call(lambda: client.set_parameters([Parameter(param, value=value)])).results[0]
         if not result.successful:
             print(f'fsm-ctl: {target} rejected {param}={text}: {result.reason}', file=sys.stderr)
             return EXIT_REJECTED

@@ -42,3 +42,34 @@ def test_an_unset_array_takes_numbers_as_doubles() -> None:
     assert _coerce('[44, 200.5]', []) == [44.0, 200.5]
     assert all(type(v) is float for v in _coerce('[44, 200.5]', []))
     assert _coerce("['a']", []) == ['a']
+
+
+def test_an_unanswered_parameter_request_is_sent_again_and_a_transition_is_not(
+    monkeypatch,
+) -> None:
+    """DDS can lose a service request or its response while the service's endpoints still
+    match the client's: an idempotent request goes again; a lifecycle transition goes once."""
+    import rclpy
+    from rclpy.task import Future
+
+    from fsm_bringup import ctl
+
+    monkeypatch.setattr(ctl, 'RESEND_S', 0.2)
+    sent: list[Future] = []
+
+    def send() -> Future:
+        future = Future()
+        sent.append(future)
+        if len(sent) == 3:  # the first two are lost
+            future.set_result('answer')
+        return future
+
+    with ctl._session() as node:
+        assert ctl._answer(node, send, '/fsm/x', 5.0, resend=True) == 'answer'
+        assert len(sent) == 3
+        sent.clear()
+        with pytest.raises(SystemExit) as stop:
+            ctl._answer(node, send, '/fsm/x', 0.6, resend=False)
+        assert stop.value.code == ctl.EXIT_UNREACHABLE
+        assert len(sent) == 1
+    assert not rclpy.ok()
