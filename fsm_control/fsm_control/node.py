@@ -66,6 +66,9 @@ SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 #: The interpreter's switch interval while the compiled step loads on its thread [s].
 LOAD_SWITCH_INTERVAL_S = 5e-4
+#: Longest a stop waits for a compiled-step load in progress [s] (a fresh-install compile
+#: takes 10-20 s; a load from the cache 0.5-3 s).
+LOADER_JOIN_S = 20.0
 
 
 class ControllerNode(LifecycleNode):
@@ -422,12 +425,25 @@ class ControllerNode(LifecycleNode):
         self.destroy_timer(self._loader_timer)
         if self._compiled_ready is None:
             return
-        threading.Thread(
+        self._loader = threading.Thread(
             target=self._load_compiled,
             args=(self._compiled_ready,),
             name='fsm-compiled-step',
             daemon=True,
-        ).start()
+        )
+        self._loader.start()
+
+    def close(self) -> None:
+        """Before the node is destroyed (fsm_runtime.spin): a stop during the compiled step's
+        load waits for the load (bounded) rather than finalize the interpreter under a
+        thread in the middle of numba's import (seen once: a controller that never exited)."""
+        loader = getattr(self, '_loader', None)
+        if loader is not None and loader.is_alive():
+            loader.join(timeout=LOADER_JOIN_S)
+            if loader.is_alive():
+                self.get_logger().warning(
+                    f'the compiled step is still loading after {LOADER_JOIN_S:g} s; leaving'
+                )
 
     def _load_compiled(self, ready: threading.Event) -> None:
         # The import holds the GIL between its own switch points: a short switch interval

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 
@@ -64,7 +65,11 @@ def test_an_unanswered_parameter_request_is_sent_again_and_a_transition_is_not(
             future.set_result('answer')
         return future
 
-    with ctl._session() as node:
+    owned = not rclpy.ok()  # other tests of this process may keep the context up
+    if owned:
+        rclpy.init()
+    node = rclpy.create_node(f'fsm_ctl_resend_{os.getpid()}')
+    try:
         assert ctl._answer(node, send, '/fsm/x', 5.0, resend=True) == 'answer'
         assert len(sent) == 3
         sent.clear()
@@ -72,4 +77,7 @@ def test_an_unanswered_parameter_request_is_sent_again_and_a_transition_is_not(
             ctl._answer(node, send, '/fsm/x', 0.6, resend=False)
         assert stop.value.code == ctl.EXIT_UNREACHABLE
         assert len(sent) == 1
-    assert not rclpy.ok()
+    finally:
+        node.destroy_node()
+        if owned:
+            rclpy.try_shutdown()

@@ -199,8 +199,10 @@ def test_a_real_time_run_free_runs_on_the_wall_clock_and_is_answered(procs, tmp_
     plant = (logs / 'plant_sim.log').read_text()
     missed = launch.missed_cycles(plant)
     assert re.search(rf'plant stopped at sample \d+ \(\d+\.\d+ s, {missed} cycles missed\)', plant)
-    gaps = int(np.sum(np.maximum(np.round(ticks / 1e6) - 1, 0)))
-    assert gaps <= missed  # what the stamps lack, the plant says it never made
+    # what the stamps lack, net of jitter (a late tick then an early one), the plant says it
+    # never made (each side rounds its own late ticks: a few either way)
+    lacking = round((stamps[-1] - stamps[0]) / 1e6) + 1 - stamps.size
+    assert lacking <= missed + 5, (lacking, missed)
     out = procs.output(run)
     if missed:
         assert f'the real-time plant missed {missed} cycles' in out, out
