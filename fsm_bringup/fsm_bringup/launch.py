@@ -564,7 +564,8 @@ def check_bag(
     from fsm_bag import BagError, bag_info, open_bag
     from fsm_msgs_py.cdr import header_stamps
 
-    measured = '/' + namespace.strip('/') + '/measured'
+    ns = '/' + namespace.strip('/')
+    measured = f'{ns}/{topics.MEASURED.name}'
     problems: list[str] = []
     if recorder is not None and recorder.killed:
         problems.append(f'the recorder was killed ({recorder.kill_reason})')
@@ -577,7 +578,6 @@ def check_bag(
     missing = dict(info.missing)
     excused: dict[str, int] = {}
     if missed_cycles > 0:
-        ns = '/' + namespace.strip('/')
         for name in (f'{ns}/{spec.name}' for spec in PLANT_STAMPED):
             if missing.get(name):
                 excused[name] = min(missing[name], missed_cycles)

@@ -21,7 +21,6 @@ measurement waits for the reading of its own stamp, so the run equals the offlin
 
 from __future__ import annotations
 
-import contextlib
 import sys
 import threading
 import time
@@ -46,7 +45,7 @@ from fsm_msgs_py import cdr, convert, topics
 from fsm_msgs_py.errors import ContractError, FrameError
 from fsm_msgs_py.paramspec import check_value
 from fsm_msgs_py.units import ACTUATOR_FRAME
-from fsm_runtime import declare, lossless, qos_profiles, realtime, spin
+from fsm_runtime import declare, lossless, qos_profiles, spin
 from fsm_runtime.diagnostics import ERROR, OK, WARN, Diagnostics
 from fsm_runtime.timing import IntervalStats
 
@@ -449,10 +448,6 @@ class ControllerNode(LifecycleNode):
         # The import holds the GIL between its own switch points: a short switch interval
         # for its duration hands the GIL to the control loop within 0.5 ms, not 5 ms, each
         # time the loop wants it (a lock-step plant otherwise waits for the first commands).
-        # Under rt.policy fifo/rr this thread inherited the loop's policy: it gives it up, so
-        # the loop preempts it for the CPU (the switch interval bounds the wait for the GIL).
-        with contextlib.suppress(OSError):  # not lowered: the load only competes harder
-            realtime.leave_realtime()
         interval = sys.getswitchinterval()
         sys.setswitchinterval(LOAD_SWITCH_INTERVAL_S)
         try:

@@ -203,16 +203,6 @@ def apply(config: RealtimeConfig) -> list[str]:
     return done
 
 
-def leave_realtime() -> bool:
-    """Put the calling thread (only it: Linux schedules threads) under SCHED_OTHER when it
-    inherited a real-time policy, so that a one-off job beside a real-time loop (loading
-    the compiled step) gets the CPU only when the loop leaves it; True when it changed."""
-    if os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR):
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # lowering needs no privilege
-    return True
-
-
 def _mlockall() -> None:
     libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
     if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:

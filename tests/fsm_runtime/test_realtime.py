@@ -91,38 +91,6 @@ def test_fifo_locked_memory_frozen_gc_and_affinity_on_every_thread() -> None:
     assert got['locked_kb'] > 1000
 
 
-LEAVE = textwrap.dedent(
-    """
-    import json, os, threading
-    from fsm_runtime.realtime import RealtimeConfig, apply, leave_realtime
-    apply(RealtimeConfig(policy='fifo', priority=30))
-    seen = {}
-    def job():  # created by a real-time thread: inherits FIFO 30
-        seen['before'] = os.sched_getscheduler(0)
-        seen['changed'] = leave_realtime()
-        seen['after'] = os.sched_getscheduler(0)
-        seen['again'] = leave_realtime()
-    t = threading.Thread(target=job); t.start(); t.join()
-    seen['creator'] = os.sched_getscheduler(0)
-    print(json.dumps(seen))
-    """
-)
-
-
-@pytest.mark.skipif(os.geteuid() != 0, reason='needs CAP_SYS_NICE (root)')
-def test_a_background_job_leaves_the_real_time_policy_and_only_it() -> None:
-    out = subprocess.run(
-        [sys.executable, '-c', LEAVE], capture_output=True, text=True, timeout=60, check=False
-    )
-    assert out.returncode == 0, out.stderr
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got['before'] == os.SCHED_FIFO
-    assert got['changed'] is True
-    assert got['after'] == os.SCHED_OTHER
-    assert got['again'] is False
-    assert got['creator'] == os.SCHED_FIFO  # the loop's thread keeps its policy
-
-
 def test_gc_off_disables_the_collector_in_the_process() -> None:
     got = _child(gc='off')
     assert got['done'] == ['gc off']
