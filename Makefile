@@ -14,15 +14,15 @@ PYTEST_ARGS ?=
 NODE_CLIENT := tests/fsm_bringup/foxglove_client
 NODE_STAMP  := $(NODE_CLIENT)/node_modules/.installed
 
-.PHONY: venv demo quick-demo experiment test lint typecheck pytest bench clean system-deps
+.PHONY: venv demo quick-demo experiment test lint typecheck pytest bench clean system-deps lock
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml $(SOURCES)
+$(STAMP): pyproject.toml constraints.txt $(SOURCES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	rm -rf build  # setuptools reuses build/lib: a module removed from the tree must not linger
-	$(BIN)/python -m pip install --quiet '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt '.[dev]'
 	$(BIN)/python -m fsm_analysis.compiled  # compile the numba code into its cache once
 	touch $(STAMP)
 
@@ -61,6 +61,14 @@ bench: $(STAMP)
 	$(BIN)/python bench/engine.py
 	$(BIN)/python bench/graph.py
 	$(BIN)/python bench/recorder.py
+
+# Re-resolve pyproject.toml's ranges in a scratch environment and record what they gave.
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --upgrade pip
+	.venv-lock/bin/python -m pip install --quiet '.[dev]'
+	(grep '^#' constraints.txt; .venv-lock/bin/python -m pip freeze --exclude fsm-suite) > constraints.new
+	mv constraints.new constraints.txt && rm -rf .venv-lock
 
 clean:
 	rm -rf $(VENV) build install log .mypy_cache .ruff_cache .pytest_cache .hypothesis $(NODE_CLIENT)/node_modules

@@ -145,3 +145,28 @@ def test_every_executable_answers_help(script: str) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'usage:' in proc.stdout
     assert 'ready:' not in proc.stdout + proc.stderr  # no node was started
+
+
+def test_constraints_pin_every_requirement_within_its_range() -> None:
+    """`make` installs with constraints.txt: each of pyproject's requirements is pinned there,
+    to a version its range admits (a requirement added without `make lock` fails here)."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    pins: dict[str, str] = {}
+    for line in (ROOT / 'constraints.txt').read_text().splitlines():
+        if line and not line.startswith('#'):
+            name, _, version = line.partition('==')
+            assert version, f'constraints.txt: {line!r} is not an exact pin'
+            pins[canonicalize_name(name)] = version
+    project = tomllib.loads((ROOT / 'pyproject.toml').read_text())['project']
+    wanted = [*project['dependencies'], *project['optional-dependencies']['dev']]
+    for text in wanted:
+        req = Requirement(text)
+        name = canonicalize_name(req.name)
+        assert name in pins, f'constraints.txt does not pin {req.name} (run make lock)'
+        assert req.specifier.contains(pins[name], prereleases=True), (
+            f'constraints.txt pins {req.name}=={pins[name]} outside {req.specifier}'
+        )

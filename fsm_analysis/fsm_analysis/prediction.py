@@ -64,7 +64,7 @@ def mirror_accel_psd(vibration: VibrationConfig, f_hz: FloatArray) -> FloatArray
     psd = np.asarray(profile.psd(f_hz), dtype=float) * G0**2
     if vibration.mount is not None:
         psd = psd * np.abs(vibration.mount.transmissibility(f_hz)) ** 2
-    return psd
+    return np.asarray(psd, dtype=float)
 
 
 def noise_variance_gain(

@@ -107,4 +107,4 @@ class DisturbancePath:
             return np.broadcast_to(now, (S, *self.shape)).copy()
         step = np.asarray(nxt, dtype=float).reshape(self.shape) - now
         frac = (np.arange(S, dtype=float) + 0.5) / S
-        return now[None] + frac[:, None, None] * step[None]
+        return np.asarray(now[None] + frac[:, None, None] * step[None], dtype=float)
