@@ -3,13 +3,18 @@ takes the compiled path, since importing numba costs half a second."""
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import math
+from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 # the law's step, inlined (its module also sets numba's threading layer to TBB)
+from fsm_control import kernel as _law
 from fsm_control.kernel import law_sample
 
 FloatArray = NDArray[np.float64]
@@ -201,3 +206,29 @@ def lane_stats(
         saturated[lane] = sat
         q3[lane] = s3
         q4[lane] = s4
+
+
+def _drop_code_of_another_law(dispatcher: Any, law_file: Path) -> bool:
+    """Forget `dispatcher`'s cached machine code when it was compiled against another
+    `law_file`: numba checks a cache against the function's own file only, and `run_block`
+    inlines `law_sample` from `fsm_control/kernel.py`, so after an edit of that file alone (a
+    source tree, a symlink install) the engine would run the old law beside a node running
+    the new one. The law file's digest is kept beside the cache. True when code was dropped."""
+    cache = dispatcher._cache
+    if cache.cache_path is None:  # caching off
+        return False
+    digest = hashlib.sha256(law_file.read_bytes()).hexdigest()
+    stamp = Path(cache.cache_path) / f'{Path(__file__).stem}.{dispatcher.__name__}.law'
+    try:
+        if stamp.read_text() == digest:
+            return False
+    except OSError:
+        pass  # no stamp yet: code cached without one is not trusted either
+    cache.flush()
+    with contextlib.suppress(OSError):  # a read-only cache: numba will not save there either
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    return True
+
+
+_drop_code_of_another_law(run_block, Path(_law.__file__))

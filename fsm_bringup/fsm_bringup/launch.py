@@ -368,6 +368,12 @@ def missed_cycles(plant_log: str) -> int:
     return int(found[-1]) if found else 0
 
 
+def samples_made(plant_log: str) -> int | None:
+    """The samples the plant made, from its stop line (None without one)."""
+    found = markers.PLANT_STOPPED.findall(plant_log)
+    return int(found[-1]) if found else None
+
+
 def lockstep_rate(plant_log: str) -> tuple[int, float] | None:
     """(samples, samples per second) of a lock-step run, from the plant's log: its start
     marker and its last line, each with the log's own timestamp (None if either is missing)."""
@@ -554,13 +560,16 @@ def check_bag(
     streams: Sequence[str] = (),
     lockstep: bool = True,
     missed_cycles: int = 0,
+    made: int | None = None,
 ) -> BagCheck:
     """Is the bag the whole run? Counts per topic, what the recorder reported missing, and
     (lock-step) whether every sample of the run has its command, state and acceleration.
 
-    Real time: the recorder infers missing samples from gaps in the stamps, and a tick the
-    plant missed (`missed_cycles`, from its stop line) is such a gap in every stream stamped
-    with the plant's samples without being a loss; up to that many are not counted."""
+    Real time: the recorder infers missing samples from gaps in the stamps, which cannot tell
+    a cycle the plant missed from a sample lost and rounds timer jitter. With the samples the
+    plant says it `made` (its stop line), a stream stamped with them lacks exactly what is not
+    in the bag (the last sample's answer may come after the stop). Without it, or in a bag
+    too large to read back, up to `missed_cycles` gaps per such stream are not counted."""
     from fsm_bag import BagError, bag_info, open_bag
     from fsm_msgs_py.cdr import header_stamps
 
@@ -577,14 +586,23 @@ def check_bag(
         return BagCheck(lines=(*problems, f'bag {path}: {exc}'), complete=False)
     missing = dict(info.missing)
     excused: dict[str, int] = {}
-    if missed_cycles > 0:
+    small = info.message_count <= CROSS_CHECK_MAX
+    if not lockstep and made is not None and small:
+        with open_bag(path) as bag:
+            for spec in PLANT_STAMPED:
+                name = f'{ns}/{spec.name}'
+                if name in bag.topics:
+                    held = np.unique(header_stamps(bag.topic_data(name)[1])).size
+                    answer = spec in (topics.COMMAND, topics.CONTROLLER_STATE)
+                    missing[name] = max(0, made - int(answer) - int(held))
+    elif missed_cycles > 0:
         for name in (f'{ns}/{spec.name}' for spec in PLANT_STAMPED):
             if missing.get(name):
                 excused[name] = min(missing[name], missed_cycles)
                 missing[name] -= excused[name]
     counts = {t.name: t.count for t in info.topics}
     lacking: dict[str, int] = {}
-    if lockstep and counts.get(measured) and info.message_count <= CROSS_CHECK_MAX:
+    if lockstep and counts.get(measured) and small:
         with open_bag(path) as bag:
             run = np.unique(header_stamps(bag.topic_data(measured)[1]))[:-1]
             for name in streams:
@@ -747,6 +765,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             streams=expected_streams(per_node, ns),
             lockstep=lockstep,
             missed_cycles=0 if lockstep or plant is None else missed_cycles(plant.output()),
+            made=None if lockstep or plant is None else samples_made(plant.output()),
         )
         for line in check.lines:
             print(f'fsm-launch: {line}')

@@ -16,9 +16,9 @@ Coefficients come from the law objects (`ControlLaw.coefficients`, `addon_coeffi
 
 Importing this module imports numba (~0.5 s); the machine code is compiled on the first use
 on a machine (~10 s) and loaded from numba's cache afterwards. numba checks the cache of a
-function against its own file only: after editing this file in a source tree, the engine's
-kernel (`fsm_analysis/_kernel.py`) still loads its old cached code until that file changes
-too (an install renews both; the equality tests catch a stale one).
+function against its own file only; the engine's kernel (`fsm_analysis/_kernel.py`), which
+inlines `law_sample`, keeps this file's digest beside its cache and drops its machine code
+when the digest differs, so an edit here recompiles it too.
 """
 
 from __future__ import annotations

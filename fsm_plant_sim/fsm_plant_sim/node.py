@@ -131,6 +131,8 @@ class PlantNode(Node):
         self.bad_accels = 0
         self.late_accels = 0
         self.missed_cycles = 0
+        self.first_tick: float | None = None  # real time: the wall-clock grid's origin
+        self.ticks = 0
         self.period = IntervalStats()
         self.latency = IntervalStats()
         self.steps_t0 = time.monotonic()
@@ -328,11 +330,17 @@ class PlantNode(Node):
     # -- real time ----------------------------------------------------------------------------
 
     def _tick(self) -> None:
+        if self.finished.is_set():
+            return  # its duration is done: no sample past it while the node lingers
         now = time.perf_counter()
-        last = self.period.last
-        if last is not None:
-            # a tick that comes k periods late stands for k-1 missed cycles
-            self.missed_cycles += max(0, round((now - last) / self.dt) - 1)
+        if self.first_tick is None:
+            self.first_tick = now
+        self.ticks += 1
+        # The periods of the wall clock since the first tick that got no tick: a late tick is
+        # jitter (the period statistics), a cycle the timer skipped is missed. Rounding each
+        # interval instead (k periods = k-1 missed) loses the skips that jitter hides: a tick
+        # 0.6 periods late, a skipped cycle, then an on-time tick are 1.4 periods apart.
+        self.missed_cycles = max(0, round((now - self.first_tick) / self.dt) + 1 - self.ticks)
         self.period.tick(now)
         a = self.latest_accel if self.use_accel else None
         self._step(self.latest_cmd, a, a)

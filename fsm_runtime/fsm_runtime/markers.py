@@ -14,8 +14,10 @@ from typing import Final
 
 READY: Final = re.compile(r'\bready: ')
 RUN_STARTED: Final = 'graph complete: starting'
-#: In a real-time plant's stop line: `<m> cycles missed` (ticks it never made: a tick k
-#: periods late stands for k - 1), so a launcher does not take them for samples lost.
+#: The plant's stop line: `plant stopped at sample <n> (<t> s[, <m> cycles missed])`, n the
+#: samples it made; in real time m is the periods of the wall clock it made no tick in, so a
+#: launcher takes neither for samples lost.
+PLANT_STOPPED: Final = re.compile(r'\bplant stopped at sample (\d+) ')
 MISSED_CYCLES: Final = re.compile(r'\b(\d+) cycles missed\b')
 #: `drained <n> messages` (n = messages written to the bag so far).
 DRAINED: Final = re.compile(r'\bdrained (\d+) messages')

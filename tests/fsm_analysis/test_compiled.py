@@ -122,3 +122,59 @@ def test_a_monte_carlo_chunk_is_the_same_on_both_paths(monkeypatch: pytest.Monke
         a, b = fast.mode(m), slow.mode(m)
         assert np.array_equal(a.stable, b.stable)
         np.testing.assert_allclose(a.rms, b.rms, rtol=1e-9)
+
+
+_CACHE_PROBE = """
+import json, fsm_control
+from fsm_analysis import _kernel
+from fsm_analysis.engine import simulate
+from fsm_control import ControllerConfig
+from fsm_plant_sim import PlantConfig
+simulate(controller=ControllerConfig(), plant=PlantConfig(), n_steps=16, seeds=(0,), compiled=True)
+stats = _kernel.run_block.stats
+print(json.dumps({'law': fsm_control.__file__, 'hits': sum(stats.cache_hits.values()),
+                  'misses': sum(stats.cache_misses.values())}))
+"""
+
+
+@pytest.mark.slow
+def test_an_edit_of_the_law_alone_recompiles_the_engine_kernel(tmp_path) -> None:
+    """numba checks a cache against the function's own file; the kernel inlines the law from
+    another file, and must not load code compiled against an older law (a source tree)."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import fsm_control
+
+    law_pkg = tmp_path / 'fsm_control'
+    shutil.copytree(Path(fsm_control.__file__).parent, law_pkg)
+    env = {
+        **os.environ,
+        'PYTHONPATH': os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]),
+        'NUMBA_CACHE_DIR': str(tmp_path / 'cache'),
+    }
+
+    def probe() -> dict:
+        out = subprocess.run(
+            [sys.executable, '-c', _CACHE_PROBE], env=env, capture_output=True, text=True,
+            timeout=300, check=True,
+        ).stdout  # fmt: skip
+        result = json.loads(out.strip().splitlines()[-1])
+        assert Path(result['law']).parent == law_pkg  # the copy is the law that ran
+        return result
+
+    first = probe()
+    assert first['misses'] >= 1  # an empty cache: compiled
+    again = probe()
+    assert again['misses'] == 0  # unchanged: loaded
+    assert again['hits'] >= 1
+    kernel_py = law_pkg / 'kernel.py'
+    kernel_py.write_text(kernel_py.read_text() + '\n# an edit of the law\n')
+    edited = probe()
+    assert edited['hits'] == 0, edited  # not the old machine code
+    assert edited['misses'] >= 1
+    assert probe()['hits'] >= 1  # and the new code is cached in turn

@@ -188,21 +188,24 @@ def test_a_real_time_run_free_runs_on_the_wall_clock_and_is_answered(procs, tmp_
         [*argv, '--params', str(params), '--record', str(bag), '--log-dir', str(logs)],
         name='launch',
     )
+    t0 = time.time_ns()
     assert run.wait(timeout=120) == 0, procs.output(run)
+    t1 = time.time_ns()
     with open_bag(bag) as b:
         stamps = np.unique(read_vector3(b, '/fsm/measured').stamp_ns)
         commands = np.unique(read_vector3(b, '/fsm/command').stamp_ns)
-    ticks = np.diff(stamps)
-    assert abs(float(np.median(ticks)) - 1e6) < 0.05e6  # 1 kHz
-    assert 2.5e9 < stamps[-1] - stamps[0] < 3.5e9  # the plant's 3 s
+    assert t0 < stamps[0] < stamps[-1] < t1  # stamped by the wall clock, not simulated time
     assert np.setdiff1d(stamps[:-1], commands).size == 0  # every tick made is answered
     plant = (logs / 'plant_sim.log').read_text()
     missed = launch.missed_cycles(plant)
-    assert re.search(rf'plant stopped at sample \d+ \(\d+\.\d+ s, {missed} cycles missed\)', plant)
-    # what the stamps lack, net of jitter (a late tick then an early one), the plant says it
-    # never made (each side rounds its own late ticks: a few either way)
-    lacking = round((stamps[-1] - stamps[0]) / 1e6) + 1 - stamps.size
-    assert lacking <= missed + 5, (lacking, missed)
+    assert re.search(rf'plant stopped at sample 3000 \(3\.000 s, {missed} cycles missed\)', plant)
+    assert launch.samples_made(plant) == 3000  # its 3 s at 1 kHz: ticks made, none past them
+    assert stamps.size == 3000  # every one in the bag (exit 0: the bag is complete)
+    # The plant ticks on a 1-kHz wall-clock grid: the periods the bag's stamps span are the
+    # ticks it made plus the cycles it says it missed (a busy computer misses some; the
+    # stamp and the tick read two clocks, and the last tick's jitter rounds: 1 either way).
+    periods = round((stamps[-1] - stamps[0]) / 1e6) + 1
+    assert abs(periods - (stamps.size + missed)) <= 2, (periods, stamps.size, missed)
     out = procs.output(run)
     if missed:
         assert f'the real-time plant missed {missed} cycles' in out, out

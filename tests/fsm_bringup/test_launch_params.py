@@ -6,8 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from fsm_bringup import launch
 from fsm_bringup.launch import lockstep_rate, main, params_warnings
 from fsm_bringup.paramfile import read_ros_yaml
 
@@ -123,3 +125,62 @@ def test_a_real_time_controller_takes_the_newest_sample_unless_told_otherwise(
     # a recording wants every state and sample: lossless, whatever the latency costs
     recorded = _prepared(tmp_path, '--time-mode', 'realtime', '--record', str(tmp_path / 'b'))
     assert 'lossless' not in recorded['controller']
+
+
+def _realtime_bag(path: Path, stamps: np.ndarray, *, lose: int | None, recorder_says: int) -> None:
+    """A recorded real-time run's plant-stamped streams: `stamps` are the samples the plant
+    made (gaps: cycles it missed), the last unanswered; `lose` drops one measurement."""
+    from fsm_bag import BagWriter, BagWriterOptions
+    from fsm_bag.metadata import MISSING_PREFIX
+    from fsm_msgs_py import cdr, topics
+
+    names = [f'/fsm/{s.name}' for s in launch.PLANT_STAMPED]
+    custom = {f'{MISSING_PREFIX}{n}': str(recorder_says) for n in names}
+    n = stamps.size
+    data = {
+        topics.MEASURED: cdr.encode_vector3_stamped(stamps, np.zeros((n, 2))),
+        topics.ACCELEROMETER: cdr.encode_accel_stamped(stamps, np.zeros((n, 2))),
+        topics.COMMAND: cdr.encode_vector3_stamped(stamps[:-1], np.zeros((n - 1, 2))),
+        topics.CONTROLLER_STATE: cdr.encode_controller_state(
+            stamps[:-1], 'pid', 0, np.zeros((n - 1, 2))
+        ),
+    }
+    with BagWriter(path, options=BagWriterOptions(custom_data=custom)) as writer:
+        for spec in launch.PLANT_STAMPED:
+            name = f'/fsm/{spec.name}'
+            writer.add_topic(name, spec.type)
+            for i, (stamp, raw) in enumerate(zip(stamps, data[spec], strict=False)):
+                if not (spec is topics.MEASURED and i == lose):
+                    writer.write(name, int(stamp), raw)
+
+
+@pytest.mark.parametrize(('lose', 'complete'), [(None, True), (40, False)])
+def test_a_real_time_bag_is_checked_against_the_samples_the_plant_made(
+    tmp_path: Path, lose: int | None, complete: bool
+) -> None:
+    # 200 ticks on a 1-ms grid of 212 periods: 12 cycles missed, which the recorder's gap
+    # count (told 15 here: it rounds jitter) takes for samples lost
+    grid = np.arange(212) * 1_000_000 + 10**15
+    stamps = np.delete(grid, [*range(20, 27), 90, 91, 150, 151, 152])
+    _realtime_bag(tmp_path / 'bag', stamps, lose=lose, recorder_says=15)
+    check = launch.check_bag(
+        tmp_path / 'bag',
+        recorder=None,
+        namespace='/fsm',
+        lockstep=False,
+        missed_cycles=12,
+        made=stamps.size,
+    )
+    text = '\n'.join(check.lines)
+    assert check.complete is complete, text
+    if complete:
+        assert '/fsm/measured: 200 messages, none missing' in text
+        assert '/fsm/command: 199 messages, none missing' in text  # the last one unanswered
+    else:
+        assert '/fsm/measured: 199 messages, 1 missing' in text
+        assert '1 samples missing' in text
+    # without the plant's count (no stop line) the gap count is used, up to 12 gaps excused
+    fallback = launch.check_bag(
+        tmp_path / 'bag', recorder=None, namespace='/fsm', lockstep=False, missed_cycles=12
+    )
+    assert not fallback.complete  # 15 inferred, 12 excused

@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, Vector3Stamped
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
+from waiting import wait_for
 
 from fsm_msgs_py.convert import time_to_ns, vector3_to_array
 from fsm_runtime import qos_profiles
@@ -73,10 +74,9 @@ def test_bad_accelerometer_readings_drop_the_feedforward_not_the_feedback(
             'mode': 'pid',
             'feedforward.mode': 'fixed',
             'feedforward.fixed.gain': [0.01, 0.01],
-            # a reading that never comes is given up when the next measurement arrives (1 ms
-            # later here); the wall-clock bound only ends a wait nobody else ends, and a tight
-            # one gives up readings DDS has not delivered yet on a busy computer
-            'accelerometer_timeout': 0.2,
+            # a reading that never comes is given up when the next measurement arrives; the
+            # wall-clock bound only ends a wait nobody else ends
+            'accelerometer_timeout': 0.5,
         },
     )
     pub_m = listener.node.create_publisher(Vector3Stamped, '/fsm/measured', qos_profiles.STREAM_PUB)
@@ -104,7 +104,18 @@ def test_bad_accelerometer_readings_drop_the_feedforward_not_the_feedback(
         else:
             pub_a.publish(_accel(k, a))
         pub_m.publish(_measured(k))
-        time.sleep(0.001)
+        if k % 101 != 50:
+            # A plant's pace: the next sample after this one's command. Free-running, DDS
+            # delivers the two topics in either order on a busy computer, and a reading behind
+            # the next measurement is rightly given up (too late) and counted with the
+            # missing. After a missing reading the next measurement comes at once and ends
+            # the wait.
+            wait_for(
+                lambda k=k: len(listener.get('/fsm/command')) > k,
+                10,
+                f'the command of sample {k}',
+                poll=0.0005,
+            )
     listener.wait_for(
         lambda: len(listener.get('/fsm/command')) >= n, 30, 'one command per measurement'
     )

@@ -107,6 +107,8 @@ try {
   await until("the wrong-type error", () => out.statuses.length > n);
   client.getParameters([param], "after");
   await until("the value after the bad requests", () => valueOf("after") !== undefined);
+  // every subscribed topic, not only what came during the requests (diagnostics are ~1 Hz)
+  for (const topic of SUBSCRIBE) await until(`a message on ${topic}`, () => count(topic) >= 1);
   const before = count("/fsm/measured");
   await until("the loop to keep running", () => count("/fsm/measured") >= before + 10);
 } catch (e) {
