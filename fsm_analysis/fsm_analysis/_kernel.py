@@ -208,27 +208,26 @@ def lane_stats(
         q4[lane] = s4
 
 
-def _drop_code_of_another_law(dispatcher: Any, law_file: Path) -> bool:
+def _drop_code_of_another_law(dispatcher: Any, law_file: Path) -> None:
     """Forget `dispatcher`'s cached machine code when it was compiled against another
     `law_file`: numba checks a cache against the function's own file only, and `run_block`
     inlines `law_sample` from `fsm_control/kernel.py`, so after an edit of that file alone (a
     source tree, a symlink install) the engine would run the old law beside a node running
-    the new one. The law file's digest is kept beside the cache. True when code was dropped."""
+    the new one. The law file's digest is kept beside the cache."""
     cache = dispatcher._cache
     if cache.cache_path is None:  # caching off
-        return False
+        return
     digest = hashlib.sha256(law_file.read_bytes()).hexdigest()
     stamp = Path(cache.cache_path) / f'{Path(__file__).stem}.{dispatcher.__name__}.law'
     try:
         if stamp.read_text() == digest:
-            return False
+            return
     except OSError:
         pass  # no stamp yet: code cached without one is not trusted either
     cache.flush()
     with contextlib.suppress(OSError):  # a read-only cache: numba will not save there either
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
-    return True
 
 
 _drop_code_of_another_law(run_block, Path(_law.__file__))

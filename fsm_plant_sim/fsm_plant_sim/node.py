@@ -132,7 +132,6 @@ class PlantNode(Node):
         self.late_accels = 0
         self.missed_cycles = 0
         self.first_tick: float | None = None  # real time: the wall-clock grid's origin
-        self.ticks = 0
         self.period = IntervalStats()
         self.latency = IntervalStats()
         self.steps_t0 = time.monotonic()
@@ -335,12 +334,12 @@ class PlantNode(Node):
         now = time.perf_counter()
         if self.first_tick is None:
             self.first_tick = now
-        self.ticks += 1
         # The periods of the wall clock since the first tick that got no tick: a late tick is
         # jitter (the period statistics), a cycle the timer skipped is missed. Rounding each
         # interval instead (k periods = k-1 missed) loses the skips that jitter hides: a tick
         # 0.6 periods late, a skipped cycle, then an on-time tick are 1.4 periods apart.
-        self.missed_cycles = max(0, round((now - self.first_tick) / self.dt) + 1 - self.ticks)
+        # (plant.k: the ticks made before this one, each stepped the plant once)
+        self.missed_cycles = max(0, round((now - self.first_tick) / self.dt) - self.plant.k)
         self.period.tick(now)
         a = self.latest_accel if self.use_accel else None
         self._step(self.latest_cmd, a, a)
